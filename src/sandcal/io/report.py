@@ -1,0 +1,84 @@
+"""Reading the stage outputs for the report, and writing the page.
+
+The report works with whatever stages have run, so every input is optional:
+:func:`read_stages` returns ``None`` for a file that does not exist, and a
+clear :class:`~sandcal.errors.InputError` for one that exists but cannot be
+read.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from ..errors import InputError
+from .atomic import write_text_atomic
+
+#: The stage outputs the report reads, relative to the processed folder.
+STAGE_FILES = {
+    "experiments": "experiments.nc",
+    "trendlines": "trendlines.nc",
+    "calibration": "calibration.nc",
+}
+
+#: Where the page goes, relative to the processed folder.
+REPORT_PATH = Path("report") / "index.html"
+
+
+@dataclass
+class Stages:
+    """The stage Datasets found in a processed folder (``None`` where absent)."""
+
+    experiments: object = None
+    trendlines: object = None
+    calibration: object = None
+    #: file name -> sha256 of each file read
+    sha256: dict[str, str] = field(default_factory=dict)
+
+
+def sha256_file(path: str | os.PathLike, chunk: int = 1 << 20) -> str:
+    """Hex sha256 of a file's bytes."""
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        while block := f.read(chunk):
+            h.update(block)
+    return h.hexdigest()
+
+
+def open_stage(path: str | os.PathLike):
+    """Open one stage's netCDF file fully into memory (the file is not kept open)."""
+    import xarray as xr
+
+    path = Path(path)
+    try:
+        with xr.open_dataset(path) as ds:
+            return ds.load()
+    except (OSError, ValueError) as exc:
+        raise InputError(f"cannot read this netCDF file: {exc}", file=path) from None
+
+
+def read_stages(processed: str | os.PathLike) -> Stages:
+    """Read every stage output present in *processed*.
+
+    Parameters
+    ----------
+    processed : path
+        The processed folder (``processed/`` by default in the CLI).
+    """
+    processed = Path(processed)
+    if not processed.is_dir():
+        raise InputError("processed folder does not exist", file=processed)
+    stages = Stages()
+    for attr, name in STAGE_FILES.items():
+        path = processed / name
+        if path.is_file():
+            setattr(stages, attr, open_stage(path))
+            stages.sha256[name] = sha256_file(path)
+    return stages
+
+
+def write_report(html: str, processed: str | os.PathLike) -> Path:
+    """Write the page to ``<processed>/report/index.html``, replacing it atomically."""
+    return write_text_atomic(Path(processed) / REPORT_PATH, html)

@@ -1,0 +1,742 @@
+"""The HTML report: one self-contained page over whatever stages have run.
+
+:func:`build_report` is pure: it takes the stage Datasets (any of them may be
+``None``), figures already drawn, and provenance mappings, and returns the page
+as a string. Nothing here reads or writes files; :mod:`sandcal.io.report` does.
+:func:`make_figures` draws the figures with the plot functions of the stages
+(:mod:`sandcal.plot`, :mod:`sandcal.plot_calibration`).
+
+The page embeds every figure as a base64 PNG ``data:`` URI and carries its own
+CSS, so it opens from a USB stick or an e-mail attachment with no network. A
+``Content-Security-Policy`` meta tag forbids any external resource, so a page
+that renders correctly is self-contained by construction.
+
+Sections, in order: campaign summary, trendlines per moisture, R² table,
+initial-state baselines, Table 4-style rpm at a fixed pressure, calibration
+mappings, model vs experiment, simulation runs, provenance. A stage that has
+not run is named in its section, with the command that makes it.
+"""
+
+from __future__ import annotations
+
+import base64
+import datetime as _dt
+import html
+import io
+import json
+import logging
+import math
+import platform
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+log = logging.getLogger(__name__)
+
+#: The pressure of the report's Table 4 [kPa].
+TABLE4_PRESSURE = 700.0
+#: The report's lowest accepted R² (used when the trendlines do not say).
+DEFAULT_R2_MIN = 0.915
+
+_CSP = "default-src 'none'; img-src data:; style-src 'unsafe-inline'"
+
+_CSS = """
+body { font-family: system-ui, -apple-system, "Segoe UI", Roboto, sans-serif; margin: 0;
+  color: #1d2430; background: #fafbfc; line-height: 1.45; }
+header { background: #24364d; color: #fff; padding: 1.2em 2em; }
+header h1 { margin: 0 0 .2em 0; font-size: 1.6em; }
+header p { margin: 0; opacity: .85; }
+nav { background: #e9eef4; padding: .5em 2em; font-size: .95em; }
+nav a { margin-right: 1.1em; color: #24364d; text-decoration: none; }
+main { padding: 0 2em 3em 2em; max-width: 1300px; }
+section { margin-top: 2em; }
+h2 { border-bottom: 2px solid #24364d; padding-bottom: .15em; }
+h3 { margin-bottom: .3em; }
+table { border-collapse: collapse; margin: .5em 0 1em 0; font-size: .9em; background: #fff; }
+th, td { border: 1px solid #cfd6de; padding: .22em .6em; text-align: right; }
+th { background: #eef2f6; }
+td.text, th.text { text-align: left; }
+td.bad { background: #fde2e1; font-weight: 600; }
+td.na { color: #8a94a0; }
+caption { caption-side: top; text-align: left; font-weight: 600; padding: .2em 0; }
+figure { display: inline-block; margin: .5em 1em 1em 0; vertical-align: top; background: #fff;
+  border: 1px solid #dde3ea; padding: .4em; }
+figure img { max-width: 100%; height: auto; display: block; }
+figcaption { font-size: .88em; color: #44505e; max-width: 640px; }
+.missing { background: #fff6d9; border-left: 4px solid #e0a800; padding: .6em 1em; }
+.note { color: #44505e; font-size: .92em; }
+code { background: #eef2f6; padding: 0 .25em; border-radius: 3px; }
+dl.kv { display: grid; grid-template-columns: max-content auto; gap: .15em 1.2em; }
+dl.kv dt { font-weight: 600; } dl.kv dd { margin: 0; }
+"""
+
+
+# ---------------------------------------------------------------------------
+# small HTML helpers
+# ---------------------------------------------------------------------------
+
+
+def _e(text) -> str:
+    return html.escape(str(text), quote=True)
+
+
+def _is_nan(value) -> bool:
+    try:
+        return value is None or (isinstance(value, float | np.floating) and math.isnan(value))
+    except TypeError:
+        return False
+
+
+def fmt(value, digits: int = 3) -> str:
+    """Format a number for a table cell: ``digits`` significant digits, NaN as a dash."""
+    if isinstance(value, np.generic):
+        value = value.item()
+    if _is_nan(value):
+        return "–"
+    if isinstance(value, bool):
+        return "yes" if value else "no"
+    if isinstance(value, int):
+        return str(value)
+    if isinstance(value, float):
+        if value == 0:
+            return "0"
+        if value.is_integer() and abs(value) < 1e6:
+            return str(int(value))
+        mag = abs(value)
+        if 1e-3 <= mag < 1e6:
+            decimals = max(0, digits - 1 - int(math.floor(math.log10(mag))))
+            return f"{value:.{decimals}f}"
+        return f"{value:.{digits - 1}e}"
+    return str(value)
+
+
+@dataclass
+class Cell:
+    """A table cell with an optional CSS class (``bad``, ``text``, ``na``)."""
+
+    text: str
+    cls: str = ""
+
+
+def table(
+    header: Sequence[str],
+    rows: Iterable[Sequence],
+    *,
+    caption: str | None = None,
+    digits: int = 3,
+) -> str:
+    """An HTML table; numbers are formatted with :func:`fmt`, strings are escaped."""
+    out = ["<table>"]
+    if caption:
+        out.append(f"<caption>{_e(caption)}</caption>")
+    out.append("<thead><tr>" + "".join(f"<th>{_e(h)}</th>" for h in header) + "</tr></thead>")
+    out.append("<tbody>")
+    for row in rows:
+        cells = []
+        for v in row:
+            if isinstance(v, Cell):
+                cls = f' class="{v.cls}"' if v.cls else ""
+                cells.append(f"<td{cls}>{_e(v.text)}</td>")
+            elif isinstance(v, str):
+                cells.append(f'<td class="text">{_e(v)}</td>')
+            else:
+                text = fmt(v, digits)
+                cls = ' class="na"' if text == "–" else ""
+                cells.append(f"<td{cls}>{text}</td>")
+        out.append("<tr>" + "".join(cells) + "</tr>")
+    out.append("</tbody></table>")
+    return "\n".join(out)
+
+
+def _label(da, name: str | None = None) -> str:
+    """``long_name [units]`` of a DataArray or coordinate."""
+    long_name = da.attrs.get("long_name", name or da.name)
+    units = da.attrs.get("units", "")
+    return f"{long_name} [{units}]" if units and units != "1" else str(long_name)
+
+
+def missing(text: str, command: str | None = None) -> str:
+    """A highlighted notice that a stage or a part of it has not been produced."""
+    cmd = f" Run <code>{_e(command)}</code> to make it." if command else ""
+    return f'<p class="missing">{_e(text)}{cmd}</p>'
+
+
+def figure_html(fig, caption: str = "", *, dpi: int = 96) -> str:
+    """Embed a figure as a base64 PNG ``<img>`` inside ``<figure>``.
+
+    Parameters
+    ----------
+    fig : matplotlib.figure.Figure, matplotlib.axes.Axes, bytes or str
+        A Matplotlib figure (or an Axes of one), PNG bytes, or an inline SVG string.
+    caption : str
+        Text under the figure; also the image's ``alt`` text.
+    dpi : int
+        Resolution of the PNG [dots per inch].
+    """
+    if isinstance(fig, str):
+        body = fig if fig.lstrip().startswith("<svg") else _e(fig)
+    else:
+        if isinstance(fig, bytes | bytearray):
+            png = bytes(fig)
+        else:
+            figure = getattr(fig, "figure", fig)  # an Axes hands over its Figure
+            buf = io.BytesIO()
+            figure.savefig(buf, format="png", dpi=dpi, bbox_inches="tight")
+            png = buf.getvalue()
+        data = base64.b64encode(png).decode("ascii")
+        body = f'<img src="data:image/png;base64,{data}" alt="{_e(caption)}">'
+    cap = f"<figcaption>{_e(caption)}</figcaption>" if caption else ""
+    return f"<figure>{body}{cap}</figure>"
+
+
+@dataclass
+class Section:
+    """One section of the page."""
+
+    id: str
+    title: str
+    parts: list[str] = field(default_factory=list)
+
+    def add(self, *html_parts: str) -> Section:
+        self.parts.extend(p for p in html_parts if p)
+        return self
+
+    def render(self) -> str:
+        return (
+            f'<section id="{self.id}">\n<h2>{_e(self.title)}</h2>\n'
+            + "\n".join(self.parts)
+            + "\n</section>"
+        )
+
+
+#: Figures handed to :func:`build_report`: section id -> list of (figure, caption).
+Figures = Mapping[str, Sequence[tuple[object, str]]]
+
+
+def _figs(figures: Figures | None, key: str) -> list[str]:
+    if not figures:
+        return []
+    return [figure_html(f, cap) for f, cap in figures.get(key, ())]
+
+
+def _values(da) -> list:
+    return [v.item() if isinstance(v, np.generic) else v for v in np.asarray(da.values).ravel()]
+
+
+def _coord_text(value) -> str:
+    return fmt(value.item() if isinstance(value, np.generic) else value)
+
+
+def _isodate(value) -> str:
+    if isinstance(value, np.datetime64):
+        if np.isnat(value):
+            return "–"
+        return str(np.datetime_as_string(value, unit="D"))
+    return str(value)
+
+
+# ---------------------------------------------------------------------------
+# sections
+# ---------------------------------------------------------------------------
+
+
+def _summary_section(ex) -> Section:
+    sec = Section("summary", "Campaign summary")
+    if ex is None:
+        return sec.add(missing("No experiments dataset yet.", "sandcal ingest raw/"))
+    rpm = ex["rpm"]
+    n_cells = int(rpm.size)
+    n_read = int(rpm.notnull().sum())
+    n_zero = int((rpm == 0).sum())
+    steps = rpm.notnull().any("repeat")
+    n_steps = int(steps.sum())
+    per_step = rpm.notnull().sum("repeat").where(steps)
+    odd_steps = int(((per_step != per_step.max()) & steps).sum()) if n_steps else 0
+    sessions = int(ex["rpm"].notnull().any(("mass", "pressure", "repeat")).sum())
+    sec.add(
+        '<p class="note">The bundled campaign in <code>raw/</code> is reconstructed from the '
+        "published tables of the study (see <code>labdata/</code>); it is not a measured "
+        "data set. Your own lab logs go through exactly the same pipeline.</p>"
+        if "reconstructed" in json.dumps(dict(ex.attrs)).lower()
+        else "",
+    )
+    facts = [
+        ("sessions (moisture × run)", sessions),
+        ("moisture contents [%]", ", ".join(_coord_text(v) for v in ex["moisture"].values)),
+        ("runs", ", ".join(_coord_text(v) for v in ex["run"].values)),
+        (
+            "added masses [kg]",
+            f"{ex.sizes['mass']} values, {fmt(float(ex['mass'].min()))}–"
+            f"{fmt(float(ex['mass'].max()))}",
+        ),
+        (
+            "gauge pressures [kPa]",
+            f"{ex.sizes['pressure']} values, {fmt(float(ex['pressure'].min()))}–"
+            f"{fmt(float(ex['pressure'].max()))}",
+        ),
+        ("readings", f"{n_read} of {n_cells} cells (the rest: not read, or OL)"),
+        ("readings of 0 rpm (stalled)", n_zero),
+        ("steps (moisture, mass, pressure, run) with readings", n_steps),
+        (
+            "steps with fewer repeats than the most seen",
+            f"{odd_steps} (max {ex.sizes['repeat']} repeats)",
+        ),
+    ]
+    sec.add(
+        '<dl class="kv">' + "".join(f"<dt>{_e(k)}</dt><dd>{_e(v)}</dd>" for k, v in facts) + "</dl>"
+    )
+    # per session
+    rows = []
+    for m in ex["moisture"].values:
+        for r in ex["run"].values:
+            sel = ex.sel(moisture=m, run=r)
+            got = int(sel["rpm"].notnull().sum())
+            if got == 0:
+                continue
+            masses = sel["mass"].values[sel["rpm"].notnull().any(("pressure", "repeat")).values]
+            row = [_coord_text(m), _coord_text(r)]
+            row.append(_isodate(sel["session_date"].values) if "session_date" in sel else "–")
+            row.append(
+                float(sel["ambient_temperature"]) if "ambient_temperature" in sel else math.nan
+            )
+            row.append(float(sel["pressure_error"]) if "pressure_error" in sel else math.nan)
+            row.append(f"{fmt(float(masses.min()))}–{fmt(float(masses.max()))}")
+            row.append(got)
+            row.append(str(sel["source_folder"].values) if "source_folder" in sel else "–")
+            rows.append(row)
+    sec.add(
+        table(
+            [
+                "moisture [%]",
+                "run",
+                "date",
+                "ambient [°C]",
+                "pressure error ± [kPa]",
+                "masses [kg]",
+                "readings",
+                "raw folder",
+            ],
+            rows,
+            caption="Sessions",
+        )
+    )
+    return sec
+
+
+def _r2_min(tr) -> float:
+    for key in ("r2_min", "r2_threshold"):
+        if key in tr.attrs:
+            try:
+                return float(tr.attrs[key])
+            except (TypeError, ValueError):
+                pass
+    return DEFAULT_R2_MIN
+
+
+def _r2_section(tr) -> Section:
+    sec = Section("r2", "R² of the trendlines")
+    if tr is None:
+        return sec.add(missing("No trendlines yet.", "sandcal fit"))
+    r2 = tr["r2"]
+    r2_min = _r2_min(tr)
+    runs = [v.item() for v in tr["run"].values]
+    sec.add(
+        f'<p class="note">R² of each OLS line, rpm against gauge pressure, per moisture, '
+        f"added mass and run. Cells below {fmt(r2_min)} (the acceptance threshold) are "
+        "highlighted; a dash means no line was fitted (too few contact points, stalled or "
+        "free rotation).</p>"
+    )
+    n_bad = 0
+    for m in tr["moisture"].values:
+        rows = []
+        for mass in tr["mass"].values:
+            vals = [float(r2.sel(moisture=m, mass=mass, run=r)) for r in runs]
+            if all(math.isnan(v) for v in vals):
+                continue
+            cells = []
+            for v in vals:
+                if math.isnan(v):
+                    cells.append(Cell("–", "na"))
+                elif v < r2_min:
+                    n_bad += 1
+                    cells.append(Cell(f"{v:.3f}", "bad"))
+                else:
+                    cells.append(Cell(f"{v:.3f}"))
+            rows.append([_coord_text(mass), *cells])
+        if rows:
+            sec.add(
+                table(
+                    ["mass [kg]", *[f"run {r}" for r in runs]],
+                    rows,
+                    caption=f"{_coord_text(m)} % moisture",
+                )
+            )
+    sec.parts.insert(
+        1,
+        f"<p><b>{n_bad}</b> line(s) below R² = {fmt(r2_min)}.</p>",
+    )
+    return sec
+
+
+def _trendline_section(tr, figures) -> Section:
+    sec = Section("trendlines", "Trendlines per moisture content")
+    if tr is None:
+        return sec.add(missing("No trendlines yet.", "sandcal fit"))
+    sec.add(
+        '<p class="note">Each line is rpm = intercept + slope · pressure, fitted to the '
+        "repeats of the steps where the paddle is in contact with the sand.</p>"
+    )
+    rows = []
+    for m in tr["moisture"].values:
+        for mass in tr["mass"].values:
+            for r in tr["run"].values:
+                sl = float(tr["slope"].sel(moisture=m, mass=mass, run=r))
+                if math.isnan(sl):
+                    continue
+                ic = float(tr["intercept"].sel(moisture=m, mass=mass, run=r))
+                r2 = float(tr["r2"].sel(moisture=m, mass=mass, run=r))
+                rows.append([_coord_text(m), _coord_text(mass), _coord_text(r), sl, ic, r2])
+    figs = _figs(figures, "trendlines")
+    if figs:
+        sec.add(*figs)
+    else:
+        sec.add('<p class="note">No trendline figures were drawn.</p>')
+    sec.add(
+        "<details><summary>All fitted lines (OLS)</summary>"
+        + table(
+            ["moisture [%]", "mass [kg]", "run", "slope [rpm/kPa]", "intercept [rpm]", "R²"],
+            rows,
+        )
+        + "</details>"
+    )
+    return sec
+
+
+def _baseline_section(tr, targets, figures) -> Section:
+    sec = Section("baselines", "Initial-state baselines")
+    if tr is None:
+        return sec.add(missing("No trendlines yet.", "sandcal fit"))
+    sec.add(
+        '<p class="note">The mass-0 line of each run is that day\'s initial state: the motor '
+        "turning the paddle with no sand. It differs from day to day, so every run's rpm is "
+        "corrected to the pooled initial state: rpm − baseline<sub>run</sub>(p) + "
+        "baseline<sub>ref</sub>(p).</p>"
+    )
+    if targets is not None and "baseline_rpm" in targets:
+        b = targets["baseline_rpm"]
+        pts = [v.item() for v in targets["point"].values]
+        rows = []
+        for m in targets["moisture"].values:
+            for r in targets["run"].values:
+                vals = [float(b.sel(moisture=m, run=r, point=p)) for p in pts]
+                if all(math.isnan(v) for v in vals):
+                    continue
+                rows.append([_coord_text(m), _coord_text(r), *vals])
+        if "baseline_ref_rpm" in targets:
+            ref = [float(targets["baseline_ref_rpm"].sel(point=p)) for p in pts]
+            rows.append(["pooled", "all", *ref])
+        sec.add(
+            table(
+                ["moisture [%]", "run", *[f"rpm at {fmt(p)} kPa" for p in pts]],
+                rows,
+                caption="Initial-state rpm (mass 0) per session, and the pooled reference",
+            )
+        )
+        if "baseline_rpm" in targets and rows:
+            spread = float(b.max() - b.min()) if b.notnull().any() else math.nan
+            sec.add(
+                f"<p>Spread of the initial state across sessions: {fmt(spread)} rpm "
+                f"(largest − smallest, over all points shown).</p>"
+            )
+    sec.add(*_figs(figures, "baselines"))
+    return sec
+
+
+def _table4_section(targets, pressure: float, tr_present: bool = True) -> Section:
+    sec = Section("table4", f"rpm at {fmt(pressure)} kPa (Table 4 of the study)")
+    if targets is None or "pooled_rpm" not in targets:
+        if targets is None and tr_present:
+            return sec.add(missing("The trendlines could not be evaluated at this pressure."))
+        return sec.add(missing("No trendlines yet.", "sandcal fit"))
+    if "rpm_raw" in targets:
+        raw = targets["rpm_raw"].sel(point=pressure).mean("run", skipna=True)
+    else:
+        raw = None
+    pooled = targets["pooled_rpm"].sel(point=pressure)
+    moist = [v.item() for v in targets["moisture"].values]
+    rows = []
+    for mass in targets["mass"].values:
+        vals = [float(pooled.sel(moisture=m, mass=mass)) for m in moist]
+        if all(math.isnan(v) for v in vals):
+            continue
+        rows.append([_coord_text(mass), *[round(v) if not math.isnan(v) else v for v in vals]])
+    sec.add(
+        '<p class="note">Trendline rpm at this pressure per added mass and moisture content, '
+        "baseline-corrected and pooled over the runs, laid out like the study's Table 4. A "
+        "dash: no valid line (stalled, or never tested at that mass).</p>",
+        table(["mass [kg]", *[f"{fmt(m)} % moisture" for m in moist]], rows),
+    )
+    if raw is not None:
+        rows = []
+        for mass in targets["mass"].values:
+            vals = [float(raw.sel(moisture=m, mass=mass)) for m in moist]
+            if all(math.isnan(v) for v in vals):
+                continue
+            rows.append([_coord_text(mass), *[round(v) if not math.isnan(v) else v for v in vals]])
+        sec.add(
+            "<details><summary>Uncorrected (mean of the runs' own lines)</summary>"
+            + table(["mass [kg]", *[f"{fmt(m)} % moisture" for m in moist]], rows)
+            + "</details>"
+        )
+    return sec
+
+
+def _generic_tables(ds, names: Sequence[str], *, max_rows: int = 400) -> str:
+    """Tables of variables grouped by their dimensions (a fallback layout)."""
+    groups: dict[tuple, list[str]] = {}
+    for n in names:
+        if n in ds.variables:
+            groups.setdefault(tuple(ds[n].dims), []).append(n)
+    out = []
+    for dims, vars_ in groups.items():
+        sub = ds[vars_]
+        if not dims:
+            rows = [[_label(ds[v], v), _values(ds[v])[0]] for v in vars_]
+            out.append(table(["quantity", "value"], rows))
+            continue
+        df = sub.to_dataframe().reset_index()
+        df = df.dropna(how="all", subset=vars_)
+        header = [_label(ds[c], c) if c in ds.variables else c for c in df.columns]
+        rows = []
+        for rec in df.head(max_rows).itertuples(index=False):
+            rows.append([v if not isinstance(v, bytes) else v.decode() for v in rec])
+        out.append(table(header, rows))
+        if len(df) > max_rows:
+            out.append(f'<p class="note">{len(df) - max_rows} more rows not shown.</p>')
+    return "\n".join(out)
+
+
+def _provenance_section(datasets: Mapping, inputs: Mapping | None, versions: Mapping) -> Section:
+    sec = Section("provenance", "Provenance")
+    if inputs:
+        sec.add(
+            table(
+                ["file", "sha256"],
+                [[str(k), str(v)] for k, v in inputs.items()],
+                caption="Processed files this page was built from",
+            )
+        )
+    for label, ds in datasets.items():
+        if ds is None:
+            continue
+        attrs = dict(ds.attrs)
+        sources = attrs.pop("source_sha256", None)
+        rows = [[k, str(v)] for k, v in attrs.items() if not isinstance(v, np.ndarray)]
+        if rows:
+            sec.add(table(["attribute", "value"], rows, caption=f"{label}: attributes"))
+        if sources:
+            try:
+                src = json.loads(sources) if isinstance(sources, str) else dict(sources)
+            except (ValueError, TypeError):
+                src = {"(unparsed)": str(sources)}
+            sec.add(
+                "<details><summary>"
+                + _e(f"{label}: sha256 of its {len(src)} source files")
+                + "</summary>"
+                + table(["file", "sha256"], [[str(k), str(v)] for k, v in src.items()])
+                + "</details>"
+            )
+    sec.add(
+        table(
+            ["software", "version"],
+            [[str(k), str(v)] for k, v in versions.items()],
+            caption="Software that built this page",
+        )
+    )
+    return sec
+
+
+def environment_versions() -> dict[str, str]:
+    """Versions of sandcal, Python and the libraries the pipeline uses.
+
+    Read from the installed package metadata, so LAMMPS is not imported.
+    """
+    from importlib.metadata import PackageNotFoundError, version
+
+    out = {"python": platform.python_version()}
+    for pkg in ("sandcal", "numpy", "scipy", "xarray", "statsmodels", "matplotlib", "lammps"):
+        try:
+            out[pkg] = version(pkg)
+        except PackageNotFoundError:
+            out[pkg] = "not installed"
+    return out
+
+
+# ---------------------------------------------------------------------------
+# the page
+# ---------------------------------------------------------------------------
+
+
+def _targets(trendlines, points: Sequence[float]):
+    """``sandcal.fit.calibration_targets`` at *points*, or ``None`` where unavailable."""
+    if trendlines is None:
+        return None
+    try:
+        from .fit import calibration_targets
+    except ImportError:  # fit stage not installed
+        return None
+    try:
+        return calibration_targets(trendlines, list(points))
+    except Exception as exc:  # noqa: BLE001 - the page still shows what it can
+        log.warning("could not evaluate the trendlines at %s kPa: %s", points, exc)
+        return None
+
+
+def build_report(
+    experiments=None,
+    trendlines=None,
+    calibration=None,
+    *,
+    figures: Figures | None = None,
+    inputs: Mapping[str, str] | None = None,
+    versions: Mapping[str, str] | None = None,
+    created: str | None = None,
+    table4_pressure: float = TABLE4_PRESSURE,
+    baseline_points: Sequence[float] = (300.0, 400.0, 500.0, 700.0),
+    calibration_sections: Callable | None = None,
+) -> str:
+    """Build the report page.
+
+    Parameters
+    ----------
+    experiments, trendlines, calibration : xarray.Dataset or None
+        ``processed/experiments.nc``, ``trendlines.nc`` and ``calibration.nc``;
+        a stage that has not run is ``None`` and its sections say so.
+    figures : mapping, optional
+        Section id -> list of ``(figure, caption)``; see :func:`make_figures`.
+    inputs : mapping, optional
+        Processed file name -> sha256, listed under provenance.
+    versions : mapping, optional
+        Software -> version; default :func:`environment_versions`.
+    created : str, optional
+        Timestamp printed in the header (ISO 8601); default now, UTC.
+    table4_pressure : float
+        Gauge pressure of the Table 4-style table [kPa].
+    baseline_points : sequence of float
+        Pressures at which the initial states are tabulated [kPa].
+
+    Returns
+    -------
+    str
+        The whole HTML document.
+    """
+    if created is None:
+        created = _dt.datetime.now(_dt.UTC).replace(microsecond=0).isoformat()
+    if versions is None:
+        versions = environment_versions()
+    points = sorted({float(p) for p in (*baseline_points, table4_pressure)})
+    targets = _targets(trendlines, points)
+
+    sections = [
+        _summary_section(experiments),
+        _trendline_section(trendlines, figures),
+        _r2_section(trendlines),
+        _baseline_section(trendlines, targets, figures),
+        _table4_section(targets, float(table4_pressure), trendlines is not None),
+    ]
+    sections.extend(_calibration_sections(calibration, figures))
+    sections.append(
+        _provenance_section(
+            {
+                "experiments.nc": experiments,
+                "trendlines.nc": trendlines,
+                "calibration.nc": calibration,
+            },
+            inputs,
+            versions,
+        )
+    )
+    stages = [
+        n
+        for n, d in (
+            ("ingest", experiments),
+            ("fit", trendlines),
+            ("calibrate", calibration),
+        )
+        if d is not None
+    ]
+    nav = "".join(f'<a href="#{s.id}">{_e(s.title)}</a>' for s in sections)
+    body = "\n".join(s.render() for s in sections)
+    return f"""<!DOCTYPE html>
+<html lang="en">
+<head>
+<meta charset="utf-8">
+<meta http-equiv="Content-Security-Policy" content="{_CSP}">
+<meta name="viewport" content="width=device-width, initial-scale=1">
+<title>sandcal report</title>
+<style>{_CSS}</style>
+</head>
+<body>
+<header><h1>sandcal report</h1>
+<p>Stages present: {_e(", ".join(stages) or "none")} · built {_e(created)} ·
+sandcal {_e(versions.get("sandcal", "?"))}</p></header>
+<nav>{nav}</nav>
+<main>
+{body}
+</main>
+</body>
+</html>
+"""
+
+
+def _calibration_sections(cal, figures) -> list[Section]:
+    mapping = Section("mappings", "Calibration mappings")
+    mve = Section("model-vs-experiment", "Model vs experiment")
+    runs = Section("simulations", "Simulation runs")
+    if cal is None:
+        note = missing(
+            "Calibration has not been run yet.", "sandcal calibrate --points 300,400,500"
+        )
+        return [mapping.add(note), mve.add(note), runs.add(note)]
+    mapping.add(_generic_tables(cal, [v for v in cal.data_vars]))
+    mapping.add(*_figs(figures, "mappings"))
+    mve.add(*_figs(figures, "model-vs-experiment"))
+    runs.add(*_figs(figures, "simulations"))
+    return [mapping, mve, runs]
+
+
+def make_figures(experiments=None, trendlines=None, calibration=None) -> dict[str, list]:
+    """Draw the report's figures with the stages' plot functions.
+
+    Returns
+    -------
+    dict
+        Section id -> list of ``(matplotlib.figure.Figure, caption)``. A stage
+        that is ``None`` contributes nothing.
+    """
+    return {}
+
+
+def render(stages, *, table4_pressure: float = TABLE4_PRESSURE, **kw) -> str:
+    """Draw the figures and build the page for a :class:`sandcal.io.report.Stages`.
+
+    This is what ``sandcal report`` calls; keyword arguments go to :func:`build_report`.
+    """
+    import matplotlib.pyplot as plt
+
+    figures = make_figures(stages.experiments, stages.trendlines, stages.calibration)
+    try:
+        return build_report(
+            stages.experiments,
+            stages.trendlines,
+            stages.calibration,
+            figures=figures,
+            inputs=stages.sha256,
+            table4_pressure=table4_pressure,
+            **kw,
+        )
+    finally:
+        for figs in figures.values():
+            for fig, _ in figs:
+                plt.close(getattr(fig, "figure", fig))

@@ -1,0 +1,249 @@
+"""The report page: sections present for whatever stages exist, numbers in the
+tables equal the datasets', figures embedded, nothing external."""
+
+from __future__ import annotations
+
+import base64
+import re
+from html.parser import HTMLParser
+
+import matplotlib
+import numpy as np
+import pytest
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+from _report_data import experiments, trendlines  # noqa: E402
+
+from sandcal import report  # noqa: E402
+from sandcal.cli import main  # noqa: E402
+
+SECTION_IDS = [
+    "summary",
+    "trendlines",
+    "r2",
+    "baselines",
+    "table4",
+    "mappings",
+    "model-vs-experiment",
+    "simulations",
+    "provenance",
+]
+
+
+class _Collect(HTMLParser):
+    """Collects tags with their attributes, and the text of each section."""
+
+    def __init__(self):
+        super().__init__()
+        self.tags: list[tuple[str, dict]] = []
+        self.section_text: dict[str, list[str]] = {}
+        self._section = None
+
+    def handle_starttag(self, tag, attrs):
+        a = dict(attrs)
+        self.tags.append((tag, a))
+        if tag == "section":
+            self._section = a.get("id")
+            self.section_text[self._section] = []
+
+    def handle_endtag(self, tag):
+        if tag == "section":
+            self._section = None
+
+    def handle_data(self, data):
+        if self._section:
+            self.section_text[self._section].append(data)
+
+
+def parse(page: str) -> _Collect:
+    p = _Collect()
+    p.feed(page)
+    return p
+
+
+def text_of(page: str, section: str) -> str:
+    return " ".join(" ".join(parse(page).section_text[section]).split())
+
+
+def build(**kw):
+    kw.setdefault("versions", {"sandcal": "0.1.0", "python": "3.11"})
+    kw.setdefault("created", "2026-12-13T00:00:00+00:00")
+    return report.build_report(**kw)
+
+
+def test_empty_page_has_every_section_and_names_the_missing_stages():
+    page = build()
+    found = [a.get("id") for t, a in parse(page).tags if t == "section"]
+    assert found == SECTION_IDS
+    assert "sandcal ingest raw/" in text_of(page, "summary")
+    assert "sandcal fit" in text_of(page, "r2")
+    assert "Calibration has not been run yet" in text_of(page, "mappings")
+    assert "sandcal calibrate" in text_of(page, "simulations")
+
+
+def test_summary_counts_equal_the_dataset():
+    ex = experiments()
+    page = build(experiments=ex)
+    txt = text_of(page, "summary")
+    n_read = int(ex["rpm"].notnull().sum())
+    assert f"{n_read} of {ex['rpm'].size} cells" in txt
+    assert f"readings of 0 rpm (stalled) {int((ex['rpm'] == 0).sum())}" in txt
+    # the one OL reading makes exactly one step short of repeats
+    assert "steps with fewer repeats than the most seen 1 (max 5 repeats)" in txt
+    # one row per session, with its date, temperature and folder
+    assert "2020-01-13 24 25 0–10" in txt
+    assert "mc2_r2" in txt
+    # before fit has run, the fit sections say so and calibration is missing too
+    assert "No trendlines yet" in text_of(page, "trendlines")
+    assert "Calibration has not been run yet" in text_of(page, "model-vs-experiment")
+
+
+def test_r2_table_flags_exactly_the_lines_below_the_threshold():
+    tr = trendlines(r2_low=(0.0, 5.0, 2))
+    page = build(trendlines=tr)
+    bad = re.findall(r'<td class="bad">([0-9.]+)</td>', page)
+    assert bad == ["0.800"]
+    assert int((tr["r2"] < report.DEFAULT_R2_MIN).sum()) == 1
+    txt = text_of(page, "r2")
+    assert "1 line(s) below R² = 0.915" in txt
+    # a threshold stored by fit is the one used
+    tr.attrs["r2_min"] = 0.99
+    page = build(trendlines=tr)
+    n_below = int((tr["r2"] < 0.99).sum())
+    assert len(re.findall(r'<td class="bad">', page)) == n_below == 11
+    assert f"{n_below} line(s) below R² = 0.99" in text_of(page, "r2")
+
+
+def test_trendline_table_lists_every_fitted_line_with_its_numbers():
+    tr = trendlines()
+    page = build(trendlines=tr)
+    txt = text_of(page, "trendlines")
+    n_lines = int(tr["slope"].notnull().sum())
+    assert n_lines == 11
+    # header + one row per fitted line
+    chunk = page.split('id="trendlines"')[1].split("</section>")[0]
+    assert chunk.count("<tr>") == 1 + n_lines
+    a, b = (
+        float(tr["intercept"].sel(moisture=0, mass=5, run=2)),
+        float(tr["slope"].sel(moisture=0, mass=5, run=2)),
+    )
+    assert f"0 5 2 {report.fmt(b)} {report.fmt(a)} 0.980" in txt
+
+
+def test_figure_is_embedded_as_png_of_the_drawn_size():
+    fig, ax = plt.subplots(figsize=(4, 3))
+    ax.plot([0, 1], [0, 1])
+    page = build(
+        experiments=experiments(),
+        figures={"trendlines": [(fig, "a line")]},
+        trendlines=trendlines(),
+    )
+    plt.close(fig)
+    srcs = [a["src"] for t, a in parse(page).tags if t == "img"]
+    assert len(srcs) == 1
+    png = base64.b64decode(srcs[0].removeprefix("data:image/png;base64,"))
+    assert png[:8] == b"\x89PNG\r\n\x1a\n"
+    width = int.from_bytes(png[16:20], "big")
+    height = int.from_bytes(png[20:24], "big")
+    # bbox_inches="tight" trims the margins: at most the full 4x3 in at 96 dpi
+    assert 0.5 * 384 < width <= 384 and 0.5 * 288 < height <= 288
+
+
+def test_page_references_nothing_outside_itself():
+    fig, ax = plt.subplots()
+    ax.plot([1, 2])
+    page = build(
+        experiments=experiments(),
+        trendlines=trendlines(),
+        figures={"trendlines": [(fig, "x")], "baselines": [(b"\x89PNG fake", "y")]},
+    )
+    plt.close(fig)
+    for tag, attrs in parse(page).tags:
+        for key in ("src", "href"):
+            if key in attrs:
+                v = attrs[key]
+                assert v.startswith("data:") or v.startswith("#"), (tag, v[:40])
+        assert tag not in ("link", "script", "iframe", "object")
+    assert "default-src 'none'" in page
+
+
+def test_text_from_the_data_is_escaped():
+    ex = experiments()
+    folders = ex["source_folder"].values.astype(object)
+    folders[0, 0] = "<b>evil & co</b>"
+    ex["source_folder"] = (("moisture", "run"), folders)
+    page = build(experiments=ex)
+    assert "&lt;b&gt;evil &amp; co&lt;/b&gt;" in page
+    assert "<b>evil" not in page
+
+
+def test_provenance_lists_input_checksums_source_files_and_versions():
+    page = build(
+        experiments=experiments(),
+        inputs={"experiments.nc": "0" * 64},
+        versions={"sandcal": "9.9", "lammps": "2025.7.22.4"},
+    )
+    txt = text_of(page, "provenance")
+    assert "experiments.nc " + "0" * 64 in txt
+    assert "mc0_r1/session.toml " + "ab" * 32 in txt
+    assert "lammps 2025.7.22.4" in txt
+    assert "command sandcal ingest raw/" in txt
+
+
+@pytest.mark.parametrize(
+    "value, text",
+    [
+        (np.nan, "–"),
+        (3, "3"),
+        (3.0, "3"),
+        (0.91549, "0.915"),
+        (123.456, "123"),
+        (1.5e-7, "1.50e-07"),
+        (np.float32(2.5), "2.50"),
+        (True, "yes"),
+    ],
+)
+def test_fmt(value, text):
+    assert report.fmt(value) == text
+
+
+def test_environment_versions_names_the_installed_packages():
+    v = report.environment_versions()
+    import numpy
+
+    assert v["numpy"] == numpy.__version__
+    assert v["sandcal"] == __import__("sandcal").__version__
+    assert "lammps" in v
+
+
+# --- the command ------------------------------------------------------------
+
+
+def test_command_writes_the_page_from_what_exists(tmp_path, capsys):
+    experiments().to_netcdf(tmp_path / "experiments.nc")
+    assert main(["report", "--processed", str(tmp_path)]) == 0
+    page = (tmp_path / "report" / "index.html").read_text()
+    out = capsys.readouterr().out
+    assert "not yet made: trendlines, calibration" in out
+    from sandcal.io.report import sha256_file
+
+    assert sha256_file(tmp_path / "experiments.nc") in page
+    assert "No trendlines yet" in text_of(page, "r2")
+
+
+def test_command_on_a_missing_folder_exits_2(tmp_path, capsys):
+    assert main(["report", "--processed", str(tmp_path / "nope")]) == 2
+    err = capsys.readouterr().err
+    assert "nope: processed folder does not exist" in err
+    assert "Traceback" not in err
+
+
+def test_command_on_a_broken_file_exits_2_and_keeps_the_old_page(tmp_path, capsys):
+    (tmp_path / "report").mkdir()
+    (tmp_path / "report" / "index.html").write_text("old page")
+    (tmp_path / "trendlines.nc").write_text("not netcdf")
+    assert main(["report", "--processed", str(tmp_path)]) == 2
+    err = capsys.readouterr().err
+    assert "trendlines.nc: cannot read this netCDF file" in err
+    assert (tmp_path / "report" / "index.html").read_text() == "old page"
