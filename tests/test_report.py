@@ -7,16 +7,13 @@ import base64
 import re
 from html.parser import HTMLParser
 
-import matplotlib
+import matplotlib.pyplot as plt
 import numpy as np
 import pytest
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-from _report_data import experiments, trendlines  # noqa: E402
-
-from sandcal import report  # noqa: E402
-from sandcal.cli import main  # noqa: E402
+from _report_data import experiments, trendlines
+from sandcal import report
+from sandcal.cli import main
 
 SECTION_IDS = [
     "summary",
