@@ -1,0 +1,142 @@
+"""Rendering the LAMMPS decks from ``templates/*.in``.
+
+The templates are plain LAMMPS input. Python fills only ``@name``
+placeholders (``string.Template`` with ``@`` as delimiter, so LAMMPS' own
+``${var}`` stays untouched): a header block of ``variable`` definitions with
+the run's numbers, the cohesion pair style lines and the optional dumps.
+Everything else a reader sees is the deck that runs.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+import string
+from importlib import resources
+
+import numpy as np
+
+TEMPLATES = ("fill.in", "run.in", "contact.in")
+
+
+class DeckTemplate(string.Template):
+    delimiter = "@"
+
+
+def template_text(name: str) -> str:
+    return resources.files(__package__).joinpath("templates", name).read_text()
+
+
+def templates_hash() -> str:
+    """sha256 (16 hex digits) over all deck templates."""
+    h = hashlib.sha256()
+    for name in TEMPLATES:
+        h.update(name.encode())
+        h.update(template_text(name).encode())
+    return h.hexdigest()[:16]
+
+
+def _fmt(v) -> str:
+    if isinstance(v, bool):
+        return "1" if v else "0"
+    if isinstance(v, int | np.integer):
+        return str(int(v))
+    if isinstance(v, float | np.floating):
+        return f"{float(v):.10g}"
+    return str(v)
+
+
+def header(values: dict[str, object], comments: dict[str, str] | None = None) -> str:
+    """``variable`` lines: numbers as ``equal``, strings as ``string``."""
+    comments = comments or {}
+    lines = ["# ---- parameters of this run (rendered by sandcal) ----"]
+    width = max(len(k) for k in values)
+    for k, v in values.items():
+        style = "string" if isinstance(v, str) else "equal"
+        c = f"  # {comments[k]}" if k in comments else ""
+        lines.append(f"variable        {k:<{width}} {style} {_fmt(v)}{c}")
+    return "\n".join(lines)
+
+
+def render(name: str, **blocks: str) -> str:
+    """Fill the ``@placeholders`` of template *name* with *blocks*."""
+    return DeckTemplate(template_text(name)).substitute(blocks)
+
+
+def pair_blocks(ced: float, table_file: str, cutoff: float) -> dict[str, str]:
+    """``@pair_style`` and ``@pair_cohesion`` lines: the SJKR2 overlay when CED > 0."""
+    if ced > 0:
+        return {
+            "pair_style": "pair_style      hybrid/overlay granular table linear 2000",
+            "pair_cohesion": f"pair_coeff      1 1 table {table_file} SJKR2 {_fmt(cutoff)}",
+            "gran": "granular ",
+        }
+    return {
+        "pair_style": "pair_style      granular   # CED = 0: no cohesion overlay",
+        "pair_cohesion": "",
+        "gran": "",
+    }
+
+
+def cohesion_table(ced: float, r_i: float, r_j: float, n: int = 2000, inner: float = 0.5) -> str:
+    """``pair_style table`` file of SJKR2 cohesion between spheres r_i, r_j.
+
+    ``F(r) = -CED * 2 pi * (2 r_i r_j / (r_i + r_j)) * (r_i + r_j - r)`` (attractive,
+    LAMMPS sign convention: positive repels) and ``E(r) = -CED pi R (r_i + r_j - r)^2``
+    for ``inner (r_i + r_j) <= r <= r_i + r_j``; zero beyond contact. The force
+    is linear in r, so the table's linear interpolation is exact.
+
+    Parameters
+    ----------
+    ced : float
+        Cohesion energy density [J/m^3].
+    r_i, r_j : float
+        Sphere radii [m].
+    n : int
+        Table points.
+    inner : float
+        Inner cutoff as a fraction of the contact distance.
+    """
+    rc = r_i + r_j
+    reff = 2.0 * r_i * r_j / rc
+    r = np.linspace(inner * rc, rc, n)
+    delta = rc - r
+    force = -ced * 2.0 * math.pi * reff * delta
+    energy = -ced * math.pi * reff * delta**2
+    lines = [
+        "# SJKR2 cohesion (LIGGGHTS cohesion_model_sjkr2): F = -CED 2 pi R delta",
+        f"# CED = {ced:.10g} J/m^3, r_i = {r_i:.10g} m, r_j = {r_j:.10g} m, R = {reff:.10g} m",
+        "",
+        "SJKR2",
+        f"N {n} R {_fmt(r[0])} {_fmt(rc)}",
+        "",
+    ]
+    lines += [f"{i + 1} {r[i]:.12e} {energy[i]:.12e} {force[i]:.12e}" for i in range(n)]
+    return "\n".join(lines) + "\n"
+
+
+def impeller_include(spheres: np.ndarray) -> str:
+    """LAMMPS commands that create the impeller spheres (type 2, IDs 1..n)."""
+    lines = [f"# impeller: {len(spheres)} overlapping spheres (x y z in m), type 2"]
+    for x, y, z, _ in spheres:
+        lines.append(f"create_atoms 2 single {x:.9g} {y:.9g} {z:.9g} units box")
+    start = 0
+    radii = spheres[:, 3]
+    for i in range(1, len(radii) + 1):
+        if i == len(radii) or radii[i] != radii[start]:
+            lines.append(f"set atom {start + 1}*{i} diameter {2 * radii[start]:.9g}")
+            start = i
+    return "\n".join(lines) + "\n"
+
+
+def dumps_block(every: int) -> str:
+    """Particle and impeller dumps (LAMMPS text dumps, read by OVITO and ParaView)."""
+    if every <= 0:
+        return "# dumps off (numerics.dump_every = 0)"
+    return (
+        f"shell           mkdir dump\n"
+        f"dump            d_sand sand custom {every} dump/sand.*.lammpstrj "
+        "id type radius x y z vx vy vz\n"
+        f"dump            d_imp impeller custom {every} dump/impeller.*.lammpstrj "
+        "id type radius x y z fx fy fz"
+    )

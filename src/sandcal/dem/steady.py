@@ -1,0 +1,162 @@
+"""The steady-state rule: batch means over two adjacent windows.
+
+The same rule runs twice: inside LAMMPS (``fix ave/time`` windows and
+``fix halt`` in ``templates/run.in``) to stop a run early, and here, on the
+saved time series, to decide and report the result.
+
+Rule
+----
+1. Discard the start-up transient ``t < t_discard`` (the paddle first digs
+   into the bed, then clears a channel and speeds up).
+2. Cut the rest into batches of length ``batch`` and take each batch's mean
+   rpm, :math:`b_j`. Batches much longer than the correlation time of the
+   fluctuations are nearly independent, so their scatter gives honest
+   standard errors.
+3. Window 1 is the last ``W`` batches, window 0 the ``W`` before. With means
+   :math:`m_1, m_0` and population variances :math:`v_1, v_0`, the run is
+   steady when
+
+   .. math:: |m_1 - m_0| \\le \\max\\left(k \\sqrt{(v_1 + v_0)/(W - 1)},
+             \\; r_{tol} |m_1|,\\; a_{tol}\\right)
+
+   i.e. there is no drift between the windows beyond ``k`` standard errors of
+   the difference (or beyond a tolerance too small to matter, which handles
+   noise-free runs such as an empty drum or a stalled paddle).
+4. The steady speed is the mean of the last ``2W`` batches, its standard
+   error their standard deviation over ``sqrt(2W)``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class SteadyRule:
+    """Parameters of the rule (see the module docstring).
+
+    Parameters
+    ----------
+    t_discard : float
+        Start-up transient that is ignored [s].
+    batch : float
+        Batch length [s].
+    window : int
+        Batches per window [1].
+    k : float
+        Allowed difference of the window means in standard errors [1].
+    rtol : float
+        Relative tolerance on the window means [1].
+    atol : float
+        Absolute tolerance on the window means [unit of the series].
+    """
+
+    t_discard: float
+    batch: float
+    window: int
+    k: float = 2.0
+    rtol: float = 0.005
+    atol: float = 0.5
+
+    @classmethod
+    def from_config(cls, cfg: dict) -> SteadyRule:
+        s = cfg["steady"]
+        return cls(s["t_discard"], s["batch"], int(s["window"]), s["k"], s["rtol"], s["atol_rpm"])
+
+    @property
+    def t_start(self) -> float:
+        """Start of the first batch: ``t_discard`` rounded up to a whole batch [s].
+
+        Batches are aligned to t = 0, as in LAMMPS."""
+        return float(np.ceil(self.t_discard / self.batch - 1e-9) * self.batch)
+
+    @property
+    def t_check(self) -> float:
+        """Earliest time at which the rule can be met [s]."""
+        return self.t_start + 2 * self.window * self.batch
+
+
+@dataclass(frozen=True)
+class SteadyState:
+    """Outcome of :func:`steady_state` on one series."""
+
+    steady: bool
+    mean: float
+    se: float
+    n_batches: int
+    difference: float
+    tolerance: float
+
+
+def batch_means(t: np.ndarray, y: np.ndarray, t_start: float, batch: float) -> np.ndarray:
+    """Means of *y* over consecutive batches ``[t_start + j batch, t_start + (j+1) batch)``.
+
+    Only complete batches are returned; *t* [s] are the sample times, each the
+    end of its averaging interval, so a sample at t belongs to the batch
+    ``(t_start + j batch, t_start + (j+1) batch]``.
+    """
+    t = np.asarray(t, float)
+    y = np.asarray(y, float)
+    idx = np.ceil((t - t_start) / batch - 1e-9).astype(int) - 1
+    keep = idx >= 0
+    t, y, idx = t[keep], y[keep], idx[keep]
+    if t.size == 0:
+        return np.empty(0)
+    n = int(np.floor((t[-1] - t_start) / batch + 1e-9))
+    out = np.full(n, np.nan)
+    for j in range(n):
+        sel = idx == j
+        if sel.any():
+            out[j] = y[sel].mean()
+    return out[np.isfinite(out)]
+
+
+def window_test(b: np.ndarray, rule: SteadyRule) -> tuple[bool, float, float]:
+    """Compare the last two windows of batch means *b*: (steady, |m1-m0|, tolerance)."""
+    w = rule.window
+    if b.size < 2 * w:
+        return False, np.nan, np.nan
+    w1, w0 = b[-w:], b[-2 * w : -w]
+    m1, m0 = w1.mean(), w0.mean()
+    se = np.sqrt((w1.var() + w0.var()) / (w - 1))
+    tol = max(rule.k * se, rule.rtol * abs(m1), rule.atol)
+    diff = abs(m1 - m0)
+    return bool(diff <= tol), float(diff), float(tol)
+
+
+def steady_state(t: np.ndarray, y: np.ndarray, rule: SteadyRule) -> SteadyState:
+    """Apply the steady-state rule to one series.
+
+    Parameters
+    ----------
+    t : array
+        Sample times [s].
+    y : array
+        Sampled quantity (rpm) [1/min].
+    rule : SteadyRule
+
+    Returns
+    -------
+    SteadyState
+        ``mean`` and ``se`` come from the last ``2W`` batches (or all batches
+        after the transient if fewer), whether or not the rule was met.
+    """
+    b = batch_means(t, y, rule.t_start, rule.batch)
+    ok, diff, tol = window_test(b, rule)
+    tail = b[-2 * rule.window :]
+    if tail.size == 0:
+        return SteadyState(False, np.nan, np.nan, 0, diff, tol)
+    se = tail.std(ddof=1) / np.sqrt(tail.size) if tail.size > 1 else np.nan
+    return SteadyState(ok, float(tail.mean()), float(se), int(b.size), diff, tol)
+
+
+def window_stats(t: np.ndarray, y: np.ndarray, rule: SteadyRule) -> tuple[float, float]:
+    """Mean and standard error of another series (e.g. torque) over the same
+    batches that give the steady speed."""
+    b = batch_means(t, y, rule.t_start, rule.batch)[-2 * rule.window :]
+    if b.size == 0:
+        return np.nan, np.nan
+    se = b.std(ddof=1) / np.sqrt(b.size) if b.size > 1 else np.nan
+    return float(b.mean()), float(se)
