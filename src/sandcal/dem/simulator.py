@@ -478,9 +478,9 @@ def _reason(done: engine.Completed, text: str, what: str) -> str:
             return line.split("SANDCAL_ERROR", 1)[1].strip()
     if done.timed_out:
         return f"{what}: LAMMPS timed out after {done.wall_s:.0f} s"
-    errs = [ln for ln in (text.splitlines() + done.tail) if ln.startswith("ERROR")]
+    errs = [ln for ln in (done.tail + text.splitlines()) if ln.lstrip().startswith("ERROR")]
     if errs:
-        return f"{what}: {errs[0]}"
+        return f"{what}: {' '.join(errs[0].split()[:12])}"
     if done.returncode != 0:
         return f"{what}: LAMMPS exited with status {done.returncode}"
     return f"{what}: LAMMPS stopped before the end of the deck"
