@@ -1,0 +1,272 @@
+"""Analytic stand-in for the DEM impeller model, with a known answer.
+
+The stand-in implements the simulator seam of :mod:`sandcal.simulation`
+(``sim(SimParams) -> SimResult`` plus ``identity()`` and ``estimate_cost()``)
+with closed-form physics, so the whole calibration can be run and tested in
+milliseconds and its result checked against the true parameters.
+
+It uses the same torque-driven motor as the LAMMPS model and a sand resistance
+torque that is deliberately *not* of the form the calibration's surrogate
+assumes, so the calibration's search and verification loop is exercised.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from .simulation import SimParams, SimResult
+
+RAD_PER_RPM = 2.0 * math.pi / 60.0
+
+
+@dataclass(frozen=True)
+class StandIn:
+    """Closed-form impeller model.
+
+    Parameters
+    ----------
+    friction : float
+        Bearing friction coefficient ``c`` [N m s]: friction torque ``c*omega``.
+    k_static : float
+        Static (rate-independent) sand torque coefficient [N m / kg^mass_exponent].
+    mass_exponent : float
+        Exponent of the added mass in the static torque [1].
+    k_rate : float
+        Rate-dependent sand torque coefficient [N m / (kg (rad/s)^rate_exponent)].
+    rate_exponent : float
+        Exponent of the shaft speed in the rate-dependent torque [1].
+    ced_ref : float
+        Cohesion energy density that scales the cohesive strengthening [J/m^3].
+    ced_exponent : float
+        Exponent of ``(1 + ced/ced_ref)`` in the static torque [1].
+    noise_rpm : float
+        Standard deviation of the steady rpm of one run [1/min]; the noise is a
+        deterministic function of all inputs, ``seed`` included, so a seed
+        replicate draws new noise and a repeated call returns the same result.
+
+    Notes
+    -----
+    Motor torque ``T_m = T_stall (1 - omega/omega0)`` with ``omega0 = 2 pi/period``;
+    bearing friction ``c omega``; sand torque
+
+    .. math::
+
+        T_s(\\omega) = k_s m^a (1 + E/E_r)^e + k_r m (1 + E/(2 E_r)) \\omega^r
+
+    The steady speed solves ``T_m - c omega = T_s(omega)``; it is zero (stall)
+    where the static part alone reaches ``T_stall``. The no-sand speed is
+    ``omega0 / (1 + c omega0 / T_stall)`` exactly, without noise. The reported
+    sand torque is the torque balance at the reported (noisy) speed, as the
+    time average of a steady DEM run is.
+    """
+
+    friction: float = 0.02
+    k_static: float = 0.008
+    mass_exponent: float = 2.5
+    k_rate: float = 0.012
+    rate_exponent: float = 0.5
+    ced_ref: float = 10000.0
+    ced_exponent: float = 0.7
+    noise_rpm: float = 3.0
+
+    # --- the seam -------------------------------------------------------
+    def identity(self) -> dict:
+        """Everything besides :class:`SimParams` that determines a result."""
+        return {"simulator": "sandcal.standin", "version": 1, **asdict(self)}
+
+    def estimate_cost(self, params: SimParams) -> float:
+        """Nominal cost of one run [s] (the stand-in itself takes microseconds)."""
+        return 0.001 * (1.0 + params.mass)
+
+    def __call__(self, params: SimParams) -> SimResult:
+        omega0 = 2.0 * math.pi / params.period
+        w = self.steady_omega(params)
+        noise = 0.0
+        if params.mass > 0 and w > 0:
+            noise = self.noise_rpm * RAD_PER_RPM * _normal(params)
+        w = max(w + noise, 0.0)
+        motor = params.t_stall * (1.0 - w / omega0)
+        friction = self.friction * w
+        return SimResult(
+            status="ok",
+            rpm=w / RAD_PER_RPM,
+            rpm_se=self.noise_rpm if params.mass > 0 else 0.0,
+            steady=True,
+            sand_torque=motor - friction,
+            sand_torque_se=self.noise_rpm * RAD_PER_RPM * (params.t_stall / omega0 + self.friction),
+            motor_torque=motor,
+            friction_torque=friction,
+            wall_s=0.0,
+        )
+
+    # --- the physics ------------------------------------------------------
+    def static_torque(self, mass: float, ced: float) -> float:
+        """Rate-independent sand torque [N m] for *mass* [kg] and *ced* [J/m^3]."""
+        if mass <= 0:
+            return 0.0
+        return (
+            self.k_static
+            * mass**self.mass_exponent
+            * (1.0 + ced / self.ced_ref) ** self.ced_exponent
+        )
+
+    def sand_torque(self, mass: float, ced: float, omega: float) -> float:
+        """Sand resistance torque [N m] at shaft speed *omega* [rad/s]."""
+        if mass <= 0:
+            return 0.0
+        rate = self.k_rate * mass * (1.0 + 0.5 * ced / self.ced_ref)
+        return self.static_torque(mass, ced) + rate * max(omega, 0.0) ** self.rate_exponent
+
+    def steady_omega(self, params: SimParams) -> float:
+        """Noise-free steady shaft speed [rad/s]."""
+        from scipy.optimize import brentq
+
+        omega0 = 2.0 * math.pi / params.period
+        t_stall = params.t_stall
+        if params.mass <= 0:
+            return omega0 / (1.0 + self.friction * omega0 / t_stall)
+        if self.static_torque(params.mass, params.ced) >= t_stall:
+            return 0.0
+
+        def balance(w):
+            return (
+                t_stall * (1.0 - w / omega0)
+                - self.friction * w
+                - self.sand_torque(params.mass, params.ced, w)
+            )
+
+        return brentq(balance, 0.0, omega0, xtol=1e-12)
+
+    def steady_rpm(self, params: SimParams) -> float:
+        """Noise-free steady shaft speed [1/min]."""
+        return self.steady_omega(params) / RAD_PER_RPM
+
+
+def _normal(params: SimParams) -> float:
+    """A standard normal number fixed by all inputs (seed included)."""
+    blob = json.dumps(params.as_dict(), sort_keys=True).encode()
+    seed = int.from_bytes(hashlib.sha256(blob).digest()[:8], "little")
+    return float(np.random.default_rng(seed).standard_normal())
+
+
+@dataclass(frozen=True)
+class Truth:
+    """The known answer of a stand-in calibration problem.
+
+    ``period`` [s] and ``t_stall`` [N m] map pressure points [kPa] to the true
+    drive; ``ced`` [J/m^3] maps moisture [percent] to the true CED.
+    """
+
+    period: dict
+    t_stall: dict
+    ced: dict
+
+
+DEFAULT_TRUTH = Truth(
+    period={300.0: 0.28, 400.0: 0.2, 500.0: 0.155},
+    t_stall={300.0: 6.0, 400.0: 8.0, 500.0: 10.0},
+    ced={0.0: 0.0, 2.0: 4000.0, 4.0: 8000.0},
+)
+
+DEFAULT_MASSES = {0.0: (0.0, 10.0, 12.5, 15.0), 2.0: (0.0, 7.5, 10.0, 12.5), 4.0: (0.0, 7.5, 10.0, 12.5)}
+
+
+def make_targets(
+    sim: StandIn | None = None,
+    truth: Truth = DEFAULT_TRUTH,
+    masses: dict | None = None,
+    *,
+    runs: int = 2,
+    rpm_se: float = 6.0,
+    baseline_spread: float = 25.0,
+    seed: int = 0,
+):
+    """Calibration targets (the schema of ``sandcal.fit.calibration_targets``)
+    generated from the stand-in's true answer plus measurement noise.
+
+    Parameters
+    ----------
+    sim : StandIn, optional
+        The stand-in whose noise-free rpm are the truth.
+    truth : Truth
+        True drive per pressure point and CED per moisture.
+    masses : dict, optional
+        Masses [kg] per moisture [percent]; default: the report's selection.
+    runs : int
+        Number of runs (days) per moisture.
+    rpm_se : float
+        Standard error of one run's corrected trendline rpm [1/min].
+    baseline_spread : float
+        Standard deviation of the day-to-day baseline offset [1/min].
+    seed : int
+        Seed of the measurement noise.
+
+    Returns
+    -------
+    xarray.Dataset
+        ``rpm``, ``rpm_se``, ``rpm_raw``, ``pooled_rpm``, ``pooled_rpm_se``,
+        ``baseline_rpm``, ``baseline_rpm_se``, ``baseline_ref_rpm``,
+        ``baseline_ref_rpm_se``, ``valid`` over ``moisture``, ``mass``,
+        ``point`` [kPa], ``run``.
+    """
+    import xarray as xr
+
+    sim = sim or StandIn()
+    masses = masses or DEFAULT_MASSES
+    rng = np.random.default_rng(seed)
+    moist = np.array(sorted(truth.ced), dtype=float)
+    points = np.array(sorted(truth.period), dtype=float)
+    all_masses = np.array(sorted({m for ms in masses.values() for m in ms}), dtype=float)
+    run = np.arange(1, runs + 1)
+    shape = (moist.size, all_masses.size, points.size, runs)
+    true = np.full(shape[:3], np.nan)
+    for i, x in enumerate(moist):
+        for j, m in enumerate(all_masses):
+            if m not in masses.get(x, ()):
+                continue
+            for k, p in enumerate(points):
+                prm = SimParams(m, truth.ced[x], truth.period[p], truth.t_stall[p])
+                true[i, j, k] = sim.steady_rpm(prm)
+    base_true = true[:, 0, :] if all_masses[0] == 0 else None
+    ref = np.array([sim.steady_rpm(SimParams(0.0, 0.0, truth.period[p], truth.t_stall[p]))
+                    for p in points])
+    offset = rng.normal(0.0, baseline_spread, size=(moist.size, 1, runs))  # per day
+    rpm = np.clip(true[..., None] + rng.normal(0.0, rpm_se, size=shape), 0.0, None)
+    rpm = np.where(np.isnan(true[..., None]), np.nan, rpm)
+    se = np.where(np.isnan(rpm), np.nan, rpm_se)
+    if base_true is not None:  # the mass-0 line after correction is the reference
+        rpm[:, 0, :, :] = ref[None, :, None] + rng.normal(0.0, rpm_se / 3, size=(moist.size, points.size, runs))
+    base = ref[None, :, None] + offset + rng.normal(0.0, rpm_se / 3, size=(moist.size, points.size, runs))
+    raw = rpm + (base - ref[None, :, None])[:, None, :, :]
+    pooled = np.nanmean(rpm, axis=-1) if runs else rpm
+    pooled_se = np.where(np.isnan(pooled), np.nan, rpm_se / math.sqrt(runs))
+    dims4 = ("moisture", "mass", "point", "run")
+    ds = xr.Dataset(
+        {
+            "rpm": (dims4, rpm, {"units": "1/min", "long_name": "baseline-corrected trendline rpm"}),
+            "rpm_se": (dims4, se, {"units": "1/min", "long_name": "standard error of rpm"}),
+            "rpm_raw": (dims4, raw, {"units": "1/min", "long_name": "uncorrected trendline rpm"}),
+            "pooled_rpm": (dims4[:3], pooled, {"units": "1/min", "long_name": "corrected rpm pooled over runs"}),
+            "pooled_rpm_se": (dims4[:3], pooled_se, {"units": "1/min", "long_name": "standard error of pooled_rpm"}),
+            "baseline_rpm": (("moisture", "point", "run"), base, {"units": "1/min", "long_name": "each run's mass-0 line"}),
+            "baseline_rpm_se": (("moisture", "point", "run"), np.full(base.shape, rpm_se / 3),
+                                {"units": "1/min", "long_name": "standard error of baseline_rpm"}),
+            "baseline_ref_rpm": (("point",), ref, {"units": "1/min", "long_name": "pooled mass-0 line"}),
+            "baseline_ref_rpm_se": (("point",), np.full(points.size, rpm_se / 3 / math.sqrt(moist.size * runs)),
+                                    {"units": "1/min", "long_name": "standard error of baseline_ref_rpm"}),
+            "valid": (dims4, ~np.isnan(rpm), {"long_name": "a valid trendline exists"}),
+        },
+        coords={
+            "moisture": ("moisture", moist, {"units": "percent", "long_name": "moisture content, wet basis"}),
+            "mass": ("mass", all_masses, {"units": "kg", "long_name": "added mass of sand in the drum"}),
+            "point": ("point", points, {"units": "kPa", "long_name": "calibration pressure point"}),
+            "run": ("run", run, {"units": "1", "long_name": "run (repeat of the whole experiment, one day)"}),
+        },
+        attrs={"source": "sandcal.standin.make_targets (synthetic, known answer)"},
+    )
+    return ds
