@@ -1,0 +1,180 @@
+"""The LAMMPS model against formulas (smoke preset; runs the ``lmp`` executable)."""
+
+from __future__ import annotations
+
+import math
+import re
+
+import numpy as np
+import pytest
+import xarray as xr
+
+from sandcal.dem import Simulator, engine
+from sandcal.dem import config as cf
+from sandcal.dem import deck
+from sandcal.simulation import SimParams
+
+pytestmark = pytest.mark.lammps
+
+
+@pytest.fixture(scope="module")
+def beds(tmp_path_factory):
+    """One bed cache for the whole module, so each bed is filled once."""
+    return tmp_path_factory.mktemp("beds")
+
+
+def smoke(tmp_path, beds, **config) -> Simulator:
+    return Simulator("smoke", config=config or None, workdir=tmp_path, bed_cache=beds)
+
+
+def test_no_sand_spin_up_follows_the_analytic_solution(tmp_path, beds):
+    # I dw/dt = T_s (1 - w/w0) - c w  ->  w = w_inf (1 - exp(-t/tau)),
+    # w_inf = T_s / (T_s/w0 + c), tau = I / (T_s/w0 + c)
+    sim = smoke(
+        tmp_path, beds, numerics={"sample_steps": 1}, steady={"t_max": 0.25, "t_discard": 0.05}
+    )
+    p = SimParams(mass=0.0, ced=0.0, period=0.2, t_stall=0.5)
+    res = sim(p)
+    assert res.ok, res.reason
+    ds = xr.open_dataset(f"{res.workdir}/series.nc")
+    w0 = 2 * math.pi / p.period
+    a = p.t_stall / w0 + sim.cfg["drive"]["friction_coefficient"]
+    w_inf, tau = p.t_stall / a, sim.inertia / a
+    t = ds["time"].values
+    w = ds["rpm"].values * 2 * math.pi / 60
+    assert t[-1] > 4 * tau
+    expect = w_inf * (1 - np.exp(-t / tau))
+    assert np.max(np.abs(w - expect)) < 0.01 * w_inf
+    at_tau = np.interp(tau, t, w)
+    assert at_tau == pytest.approx(w_inf * (1 - math.exp(-1)), rel=0.01)
+    # no sand: no sand torque, and motor - friction = I dw/dt = I w_inf/tau exp(-t/tau)
+    assert np.all(ds["sand_torque"].values == 0.0)
+    net = (ds["motor_torque"] - ds["friction_torque"]).values
+    i = np.searchsorted(t, 2 * tau)
+    assert net[i] == pytest.approx(sim.inertia * w_inf / tau * math.exp(-t[i] / tau), rel=0.01)
+
+
+def _two_spheres(tmp_path, ced: float, gap: float) -> float:
+    """x force on sphere 2 of two sand spheres whose surfaces are *gap* apart (<0: overlap)."""
+    cfg = cf.resolve("smoke")
+    r = cfg["sand"]["radius"]
+    tmp_path.mkdir(parents=True, exist_ok=True)
+    sim = Simulator("smoke", workdir=tmp_path)
+    values = sim._common_values(ced, 1e-5)
+    blocks = deck.pair_blocks(ced, "cohesion.table", 2 * r)
+    (tmp_path / "contact.in").write_text(deck.render("contact.in", **blocks))
+    if ced > 0:
+        (tmp_path / "cohesion.table").write_text(deck.cohesion_table(ced, r, r))
+    text = f"""{deck.header(values)}
+units si
+atom_style sphere
+atom_modify map array
+boundary f f f
+region box block -0.3 0.3 -0.3 0.3 -0.01 0.3 units box
+create_box 2 box
+create_atoms 1 single 0.0 0.0 0.1 units box
+create_atoms 1 single {2 * r + gap:.12g} 0.0 0.1 units box
+group sand type 1
+set group sand diameter {2 * r}
+set group sand density 2700
+include contact.in
+run 0
+print "FX2 $(fx[2]:%.12e)"
+"""
+    (tmp_path / "two.in").write_text(text)
+    done = engine.run_lammps("two.in", tmp_path, timeout_s=60)
+    assert done.returncode == 0, "\n".join(done.tail)
+    m = re.search(r"^FX2 (\S+)", (tmp_path / "log.lammps").read_text(), re.M)
+    return float(m.group(1))
+
+
+def test_two_spheres_hertz_and_sjkr2_cohesion(tmp_path):
+    cfg = cf.resolve("smoke")
+    r, e, nu = cfg["sand"]["radius"], cfg["sand"]["youngs_modulus"], cfg["sand"]["poisson_ratio"]
+    delta, ced = 1e-4, 9000.0
+    # Hertz: F = 4/3 E* sqrt(R* delta) delta, E* = E / 2(1 - nu^2), R* = r/2
+    hertz = 4 / 3 * e / (2 * (1 - nu**2)) * math.sqrt(r / 2 * delta) * delta
+    # SJKR2: F = CED 2 pi (2 r r / 2r) delta, attractive
+    coh = ced * 2 * math.pi * r * delta
+    f0 = _two_spheres(tmp_path / "a", 0.0, -delta)
+    f1 = _two_spheres(tmp_path / "b", ced, -delta)
+    assert f0 == pytest.approx(hertz, rel=1e-5)
+    # pair table interpolates linearly in r^2: a few 1e-6 relative error
+    assert f0 - f1 == pytest.approx(coh, rel=1e-5)
+    # apart: no force at all
+    assert _two_spheres(tmp_path / "c", ced, 1e-4) == 0.0
+
+
+@pytest.mark.slow
+def test_bed_mass_torque_balance_and_reuse(tmp_path, beds):
+    sim = smoke(tmp_path, beds)
+    p = SimParams(mass=10.0, ced=0.0, period=0.2, t_stall=3.0, seed=3)
+    res = sim(p)
+    assert res.ok, res.reason
+    mp = cf.particle_mass(sim.cfg)
+    # the bed holds round(m / m_p) spheres: the requested mass within one particle
+    assert abs(res.extra["bed_mass"] - p.mass) <= mp
+    bed = sim._bed_path(p).parent
+    assert f"sand {res.extra['n_sand']} " in (bed / "bed.json").read_text()
+    assert res.n_atoms == res.extra["n_sand"] + len(sim.spheres)
+    # steady state: motor torque = sand torque + friction within the standard error
+    ds = xr.open_dataset(f"{res.workdir}/series.nc")
+    rule = sim.rule(p)
+    from sandcal.dem.steady import window_stats
+
+    resid = ds["motor_torque"] - ds["friction_torque"] - ds["sand_torque"]
+    mean, se = window_stats(ds["time"].values, resid.values, rule)
+    assert abs(mean) <= 2 * se + 1e-3
+    assert res.motor_torque - res.friction_torque - res.sand_torque == pytest.approx(mean)
+    assert res.sand_torque > 0.1  # the paddle is in the sand at 10 kg
+    # the same bed is reused, never filled twice
+    mtime = (bed / "bed.restart").stat().st_mtime_ns
+    again = sim(SimParams(mass=10.0, ced=0.0, period=0.25, t_stall=3.0, seed=3))
+    assert again.ok and (bed / "bed.restart").stat().st_mtime_ns == mtime
+    assert again.extra["fill_wall_s"] == res.extra["fill_wall_s"]
+    # the deck is saved next to the results
+    assert (
+        "read_restart" in (tmp_path / "runs" / again.workdir.split("/")[-1] / "run.in").read_text()
+    )
+
+
+@pytest.mark.slow
+def test_rpm_falls_with_mass_and_with_cohesion(tmp_path, beds):
+    sim = smoke(tmp_path, beds)
+
+    def rpm(mass, ced):
+        res = sim(SimParams(mass=mass, ced=ced, period=0.2, t_stall=3.0, seed=1))
+        assert res.ok, res.reason
+        return res
+
+    light, heavy = rpm(5.0, 0.0), rpm(10.0, 0.0)
+    assert light.rpm - heavy.rpm > 3 * math.hypot(light.rpm_se, heavy.rpm_se)
+    wet = rpm(10.0, 50000.0)
+    assert heavy.rpm - wet.rpm > 2 * math.hypot(heavy.rpm_se, wet.rpm_se)
+    assert wet.sand_torque > heavy.sand_torque
+
+
+def test_absurd_time_step_fails_with_a_reason(tmp_path, beds):
+    sim = smoke(tmp_path, beds)
+    res = sim(SimParams(mass=3.0, ced=0.0, period=0.2, t_stall=3.0, dt_scale=30.0))
+    assert res.status == "failed"
+    assert re.search(r"Lost atoms|NaN|energy not conserved", res.reason), res.reason
+    assert res.log_tail and np.isnan(res.rpm)
+
+
+def test_timeout_fails_and_does_not_leave_a_bed(tmp_path):
+    sim = Simulator("smoke", workdir=tmp_path, timeout_s=0.01)
+    p = SimParams(mass=3.0, ced=0.0, period=0.2, t_stall=3.0)
+    res = sim(p)
+    assert res.status == "failed" and "timed out" in res.reason
+    assert not sim._bed_path(p).exists()
+
+
+def test_identity_and_cost(tmp_path):
+    a = Simulator("smoke", workdir=tmp_path)
+    b = Simulator("smoke", workdir=tmp_path, config={"impeller": {"clearance": 0.02}})
+    ia, ib = a.identity(), b.identity()
+    assert ia["preset"] == "smoke" and ia["lammps_version"].startswith("22 Jul 2025")
+    assert ia["config_hash"] != ib["config_hash"] and ia["template_hash"] == ib["template_hash"]
+    p = SimParams(mass=10.0, ced=0.0, period=0.2, t_stall=3.0)
+    assert a.estimate_cost(p) > a.estimate_cost(SimParams(5.0, 0.0, 0.2, 3.0))
