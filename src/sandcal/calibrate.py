@@ -74,7 +74,8 @@ class Settings:
         Upper bound of the CED search [J/m^3].
     tol_sigma : float
         A point is re-simulated when the parameters moved its predicted rpm by
-        more than ``tol_sigma`` times the DEM noise.
+        more than ``tol_sigma`` times the DEM noise; the default 1.96*sqrt(2)
+        is the 95 % band of the difference of two runs that differ by noise only.
     min_noise_rpm : float
         Floor of the DEM noise estimate [1/min].
     min_target_se : float
@@ -91,7 +92,7 @@ class Settings:
 
     t_stall_guess: float = 5.0
     ced_max: float = 1.0e5
-    tol_sigma: float = 2.0
+    tol_sigma: float = 2.77
     min_noise_rpm: float = 0.5
     min_target_se: float = 1.0
     max_runs: int = 80
@@ -597,7 +598,7 @@ class Theta:
 
 
 def _solve(problem: Problem, S: Surrogate | None, y: dict, ybase: dict, sig: dict,
-           settings: Settings, theta0: Theta | None, wet_open: set) -> Theta:
+           settings: Settings, theta0: Theta | None, wet_open: set, local: bool = False) -> Theta:
     """Solve stages 1+2 (jointly) and 3 on the surrogate.
 
     *y* maps ``(moisture, mass, point)`` to target rpm, *ybase* point to the
@@ -625,7 +626,13 @@ def _solve(problem: Problem, S: Surrogate | None, y: dict, ybase: dict, sig: dic
                 ((S.rpm(0.0, k[1], 0.0, per, t, p) - y[k]) / sig[k]) ** 2 for k in keys
             )
 
-        x = _minimize_1d(obj, math.log(lo), math.log(hi)) if keys else math.log(settings.t_stall_guess)
+        if local and theta0 is not None:
+            x0 = math.log(theta0.t_stall[p])
+            x = _minimize_1d(obj, max(x0 - 0.15, math.log(lo)), x0 + 0.15, n_scan=7)
+        elif keys:
+            x = _minimize_1d(obj, math.log(lo), math.log(hi))
+        else:
+            x = math.log(settings.t_stall_guess)
         t_stall[p] = math.exp(x)
         period[p] = period_for(ybase[p], t_stall[p], c)
     ced = {0.0: 0.0}
@@ -645,7 +652,12 @@ def _solve(problem: Problem, S: Surrogate | None, y: dict, ybase: dict, sig: dic
                 for k in keys
             )
 
-        ced[mo] = 100.0 * math.expm1(_minimize_1d(obj, 0.0, xmax))
+        if local and theta0 is not None:
+            x0 = math.log1p(theta0.ced[mo] / 100.0)
+            x = _minimize_1d(obj, max(x0 - 0.3, 0.0), min(x0 + 0.3, xmax), n_scan=7)
+        else:
+            x = _minimize_1d(obj, 0.0, xmax)
+        ced[mo] = 100.0 * math.expm1(x)
     return Theta(t_stall, period, ced)
 
 
@@ -811,7 +823,7 @@ def _plan_phases(problem: Problem):
         wm = [m for m in problem.masses[mo] if m > 0]
         keys = [(mo, m, p) for m in wm for p in pts]
         if i == 0 and wm:
-            phases.append((f"stage 3 explore {mo:g} %", [(mo, wm[len(wm) // 2], mid)], True, mo))
+            phases.append((f"stage 3 explore {mo:g} %", [k for k in keys if k[2] == mid], True, mo))
         phases.append((f"stage 3 {mo:g} %", keys, False, mo))
     return phases
 
@@ -865,7 +877,8 @@ def calibrate(
         st.active |= set(keys)
         if wet is not None:
             st.wet_open.add(wet)
-        st.converge(name, only_missing=explore)
+        st.converge(name, only_missing=explore is True,
+                    max_rounds=explore if explore is not True and explore else None)
         if i == 0 and settings.replicates > 0:
             _replicates(st)
     st.converge("final check")
@@ -909,16 +922,16 @@ def _uncertainty(st: _State):
         yp, ym = dict(y), dict(y)
         yp[key] += h
         ym[key] -= h
-        d = (vec(_solve(st.problem, st.S, yp, ybase, sig, st.settings, theta, st.wet_open))
-             - vec(_solve(st.problem, st.S, ym, ybase, sig, st.settings, theta, st.wet_open))) / (2 * h)
+        d = (vec(_solve(st.problem, st.S, yp, ybase, sig, st.settings, theta, st.wet_open, True))
+             - vec(_solve(st.problem, st.S, ym, ybase, sig, st.settings, theta, st.wet_open, True))) / (2 * h)
         var += (d * sig[key]) ** 2
     for p in st.problem.points:
         h = 0.25 * max(st.problem.base_se[p], 1e-3)
         bp, bm = dict(ybase), dict(ybase)
         bp[p] += h
         bm[p] -= h
-        d = (vec(_solve(st.problem, st.S, y, bp, sig, st.settings, theta, st.wet_open))
-             - vec(_solve(st.problem, st.S, y, bm, sig, st.settings, theta, st.wet_open))) / (2 * h)
+        d = (vec(_solve(st.problem, st.S, y, bp, sig, st.settings, theta, st.wet_open, True))
+             - vec(_solve(st.problem, st.S, y, bm, sig, st.settings, theta, st.wet_open, True))) / (2 * h)
         var += (d * st.problem.base_se[p]) ** 2
     se = np.sqrt(var)
     # chi^2 per stage on the surrogate at the solution
