@@ -707,3 +707,54 @@ def write_session(folder, meta: SessionMeta, steps: Steps, readings: Readings) -
     (folder / REGULATOR_FILE).write_text(format_regulator(steps))
     (folder / TACHOMETER_FILE).write_text(format_tachometer(readings))
     return folder
+
+
+SYNTH_MARKER = "RECONSTRUCTED"
+
+
+def write_campaign(dest, sessions, readme: str, *, force: bool = False) -> Path:
+    """Write reconstructed session folders and a README.md as folder *dest*.
+
+    The folder is built next to *dest* and swapped in at the end, so a failure
+    leaves a previous *dest* as it was. An existing *dest* is replaced only
+    when it is empty or was itself written by this function (its README.md
+    says ``RECONSTRUCTED``), or with ``force=True``: lab data are never
+    overwritten by accident.
+
+    Parameters
+    ----------
+    sessions : iterable
+        Objects with ``name``, ``meta``, ``steps`` and ``readings``.
+    """
+    import shutil
+    import tempfile
+
+    dest = Path(dest)
+    if dest.exists() and not force:
+        entries = [p for p in dest.iterdir() if not p.name.startswith(".")]
+        readme_path = dest / "README.md"
+        ours = readme_path.is_file() and SYNTH_MARKER in readme_path.read_text(errors="replace")
+        if entries and not ours:
+            raise InputError(
+                "folder holds files not written by sandcal synth; refusing to replace it "
+                "(use --force, or choose another folder)",
+                file=dest,
+            )
+    dest.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{dest.name}.", dir=dest.parent))
+    try:
+        for s in sessions:
+            write_session(tmp / s.name, s.meta, s.steps, s.readings)
+        (tmp / "README.md").write_text(readme)
+        old = None
+        if dest.exists():
+            old = Path(tempfile.mkdtemp(prefix=f".{dest.name}.old.", dir=dest.parent))
+            old.rmdir()
+            dest.rename(old)
+        tmp.rename(dest)
+        if old is not None:
+            shutil.rmtree(old, ignore_errors=True)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    return dest
