@@ -1,0 +1,207 @@
+"""Calibrate the DEM impeller model against processed/trendlines.nc: drive
+period per pressure from the no-sand baseline (stage 1), stall torque per
+pressure from dry sand (stage 2, solved jointly with stage 1) and CED per
+moisture (stage 3), with standard errors and fitted mappings. Every simulation
+is cached under DIR/cache/runs/, so an interrupted or extended calibration
+repeats no finished run. Writes DIR/calibration.nc, DIR/model_vs_experiment.csv
+and figures under DIR/figures/."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+HELP = "calibrate period, stall torque and CED against the trendlines (writes calibration.nc)"
+
+
+def _floats(text, what):
+    from ..errors import InputError
+
+    try:
+        vals = [float(x) for x in text.split(",") if x.strip()]
+    except ValueError:
+        raise InputError(f"{what} wants comma-separated numbers", value=text) from None
+    if not vals or any(not math.isfinite(v) for v in vals):
+        raise InputError(f"{what} wants comma-separated numbers", value=text)
+    return vals
+
+
+def add_arguments(p):
+    p.add_argument("--processed", default="processed", metavar="DIR",
+                   help="folder of trendlines.nc and the outputs (default processed/)")
+    p.add_argument("--trendlines", default=None, metavar="FILE",
+                   help="trendlines file (default DIR/trendlines.nc)")
+    p.add_argument("--points", default="300,400,500", metavar="P1,P2,...",
+                   help="pressure points [kPa] (default 300,400,500)")
+    p.add_argument("--moistures", default=None, metavar="M1,M2,...",
+                   help="moistures [%%] to calibrate (default: the report's 0,2,4)")
+    p.add_argument("--masses", default=None, metavar="K1,K2,...",
+                   help="masses [kg] used at every moisture (default: the report's "
+                        "0/10/12.5/15 kg at 0 %% and 0/7.5/10/12.5 kg at 2 and 4 %%)")
+    p.add_argument("--preset", choices=("smoke", "fast", "report"), default="fast",
+                   help="DEM preset (default fast)")
+    p.add_argument("--simulator", choices=("dem", "standin"), default="dem",
+                   help="dem: LAMMPS; standin: the analytic stand-in (a demonstration with "
+                        "a known answer, not the rig)")
+    p.add_argument("--workers", type=int, default=1, metavar="N",
+                   help="simulations run side by side (default 1)")
+    p.add_argument("--mpi-ranks", type=int, default=1, metavar="M",
+                   help="MPI ranks per LAMMPS run (default 1)")
+    p.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                   help="submit the simulations to this Dask distributed scheduler")
+    p.add_argument("--max-runs", type=int, default=80, metavar="N",
+                   help="most new simulations in this call (default 80)")
+    p.add_argument("--t-stall-guess", type=float, default=None, metavar="NM",
+                   help="starting stall torque [N m] (default: the simulator's, else 5)")
+    p.add_argument("--seed", type=int, default=1, help="bed seed of the runs (default 1)")
+    p.add_argument("--dry-run", action="store_true",
+                   help="print the planned simulations and their estimated cost, run nothing")
+    p.add_argument("--no-figures", action="store_true", help="do not draw the figures")
+
+
+def _simulator(args, processed: Path):
+    if args.simulator == "standin":
+        from ..standin import StandIn
+
+        return StandIn()
+    from ..errors import WorkError
+
+    try:
+        from ..dem import Simulator
+    except ImportError as exc:  # pragma: no cover - depends on the installation
+        raise WorkError(f"the LAMMPS model is not available ({exc})") from None
+    return Simulator(preset=args.preset, mpi_ranks=args.mpi_ranks,
+                     workdir=processed / "cache" / "dem")
+
+
+def _figures(ds, figdir: Path) -> list[Path]:
+    import matplotlib
+
+    matplotlib.use("Agg", force=False)
+    import matplotlib.pyplot as plt
+
+    from .. import plot_calibration as pc
+    from ..io.atomic import atomic_path
+
+    out = []
+
+    def save(ax, name):
+        fig = ax.figure
+        fig.tight_layout()
+        with atomic_path(figdir / name, suffix=".png") as tmp:
+            fig.savefig(tmp, dpi=110, format="png")
+        plt.close(fig)
+        out.append(figdir / name)
+
+    save(pc.plot_period(ds), "calibration_period.png")
+    save(pc.plot_ced(ds), "calibration_ced.png")
+    for m in ds["moisture"].values:
+        save(pc.plot_model_vs_experiment(ds, m), f"model_vs_experiment_{float(m):g}pct.png")
+    return out
+
+
+def summary_text(ds) -> str:
+    """What a person sees at the end of a calibration."""
+    import json
+
+    from ..calibrate import REPORT
+
+    lines = [f"{'point [kPa]':>12} {'period [s]':>18} {'T_stall [N m]':>18} {'report period':>14}"]
+    for p in ds["point"].values:
+        rp = REPORT["period"].get(float(p))
+        lines.append(
+            f"{p:12g} {float(ds.period.sel(point=p)):9.4f} ± {float(ds.period_se.sel(point=p)):.4f}"
+            f" {float(ds.t_stall.sel(point=p)):9.3f} ± {float(ds.t_stall_se.sel(point=p)):.3f}"
+            f" {('%.2f' % rp) if rp is not None else '-':>14}"
+        )
+    lines.append(f"{'moisture [%]':>12} {'CED [J/m^3]':>18} {'report CED':>14}")
+    for m in ds["moisture"].values:
+        rc = REPORT["ced"].get(float(m))
+        lines.append(f"{m:12g} {float(ds.ced.sel(moisture=m)):9.0f} ± {float(ds.ced_se.sel(moisture=m)):<6.0f}"
+                     f" {('%.0f' % rc) if rc is not None else '-':>14}")
+    best = json.loads(ds.attrs.get("best_mapping", "{}"))
+    if best:
+        lines.append("best mappings by AIC: " + ", ".join(f"{k}: {v}" for k, v in best.items() if v))
+    a = ds.attrs
+    lines.append(
+        f"model - experiment over {a['n_points']} points: RMS {a['rms_difference']:.1f} rpm, "
+        f"max {a['max_abs_difference']:.1f} rpm (report: RMS {REPORT['rms']} rpm, max {REPORT['max']:g})"
+    )
+    lines.append(
+        f"DEM runs: {a['n_simulations_new']} new, {a['n_simulations_cached']} from the cache, "
+        f"{a['n_simulations_used']} used; noise {a['dem_noise_rpm']:.1f} rpm, tolerance "
+        f"{a['tolerance_rpm']:.1f} rpm; simulation wall time {a['simulation_wall_s']:.1f} s"
+    )
+    failed = json.loads(a.get("failed_runs", "[]"))
+    for f in failed:
+        prm = f["params"]
+        lines.append(
+            f"failed run: mass {prm['mass']:g} kg, CED {prm['ced']:g}, period {prm['period']:g} s, "
+            f"T_stall {prm['t_stall']:g} N m, dt_scale {prm['dt_scale']:g}: {f['reason']}"
+            + (" (retried with dt_scale 0.5)" if f["retried"] else "")
+        )
+    return "\n".join(lines)
+
+
+def run(args) -> int:
+    from ..calibrate import Settings, calibrate, plan
+    from ..errors import InputError, WorkError
+    from ..io.calibration import write_calibration, write_model_vs_experiment
+    from ..io.trendlines import open_trendlines
+    from ..runcache import RunCache
+
+    processed = Path(args.processed)
+    points = _floats(args.points, "--points")
+    moistures = _floats(args.moistures, "--moistures") if args.moistures else None
+    masses = _floats(args.masses, "--masses") if args.masses else None
+    if args.workers < 1:
+        raise InputError("--workers must be at least 1", value=args.workers)
+    trend = open_trendlines(Path(args.trendlines) if args.trendlines else processed / "trendlines.nc")
+    try:
+        from ..fit import calibration_targets
+    except ImportError as exc:  # pragma: no cover
+        raise WorkError(f"the fit stage is not available ({exc})") from None
+    targets = calibration_targets(trend, points)
+    sim = _simulator(args, processed)
+    guess = args.t_stall_guess or getattr(sim, "t_stall_guess", None) or 5.0
+    settings = Settings(t_stall_guess=float(guess), max_runs=args.max_runs, seed=args.seed)
+    cache = RunCache(processed / "cache" / "runs")
+    if args.dry_run:
+        rows = plan(targets, sim, points=points, moistures=moistures, masses=masses,
+                    cache=cache, settings=settings)
+        print(f"{'phase':<22} {'moist %':>7} {'mass kg':>7} {'point':>6} {'period s':>9} "
+              f"{'T_stall':>8} {'cost s':>8}  status")
+        for r in rows:
+            prm = r["params"]
+            status = "cached" if r["cached"] else ("planned" if r["exact"] else "estimate")
+            print(f"{r['phase']:<22} {r['moisture']:7g} {r['mass']:7g} {r['point']:6g} "
+                  f"{prm.period:9.4f} {prm.t_stall:8.3f} {r['cost_s']:8.1f}  {status}")
+        todo = [r for r in rows if not r["cached"]]
+        total = sum(r["cost_s"] for r in todo)
+        print(f"{len(rows)} target simulations ({len(rows) - len(todo)} cached), plus a seed "
+              f"replicate and a few refinements; estimated cost {total:.0f} s "
+              f"({total / 3600:.2f} h) at {args.workers} worker(s): "
+              f"{total / max(args.workers, 1) / 3600:.2f} h wall")
+        return 0
+    client = None
+    if args.scheduler:
+        from distributed import Client
+
+        client = Client(args.scheduler)
+    try:
+        ds = calibrate(targets, sim, points=points, moistures=moistures, masses=masses,
+                       cache=cache, workers=args.workers, client=client, settings=settings)
+    finally:
+        if client is not None:
+            client.close()
+    ds.attrs["command"] = "sandcal calibrate " + " ".join(
+        f"--{k.replace('_', '-')} {v}" for k, v in vars(args).items()
+        if k in ("points", "preset", "simulator", "workers", "mpi_ranks") and v is not None)
+    nc = write_calibration(ds, processed / "calibration.nc")
+    csv = write_model_vs_experiment(ds, processed / "model_vs_experiment.csv")
+    print(summary_text(ds))
+    print(f"wrote {nc} and {csv}")
+    if not args.no_figures:
+        figs = _figures(ds, processed / "figures")
+        print(f"wrote {len(figs)} figures under {processed / 'figures'}")
+    return 0
