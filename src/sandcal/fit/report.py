@@ -34,6 +34,13 @@ class LineReport:
     rpm: np.ndarray
 
     def summary(self) -> str:
+        import warnings
+
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # statsmodels' small-sample normality tests
+            return self._summary()
+
+    def _summary(self) -> str:
         head = ", ".join(f"{k} = {v:g}" for k, v in self.key.items())
         return (
             f"Trendline {head}: rpm = intercept + slope * pressure\n"

@@ -95,8 +95,8 @@ def calibration_targets(trend: xr.Dataset, points) -> xr.Dataset:
     At mass 0 the corrected value is :math:`B_{ref}` itself.
 
     A target is a stall (``rpm = 0``) where the readings at the point are a
-    stall, where the whole line stalled, or where the raw or corrected line is
-    <= 0 there; its ``rpm_se`` is the scatter of one step mean about that line
+    stall, where the whole line stalled, or where the corrected line is <= 0
+    there (``rpm_raw``: where the uncorrected line is <= 0); its ``rpm_se`` is the scatter of one step mean about that line
     (``resid_sd``; the run's initial-state scatter where the line has none).
     Where the readings at the point are free rotation (the sand pushed aside,
     or dried), the contact line does not describe the point: ``valid`` is
@@ -123,8 +123,9 @@ def calibration_targets(trend: xr.Dataset, points) -> xr.Dataset:
     reg = _regime_at(trend, p)
     meas_free = reg == S.FREE
     meas_stall = reg == S.STALLED
-    line_stall = okl & ((raw <= 0) | (corr <= 0))
-    stall = (meas_stall | line_stall | (status == S.STALLED_LINE)) & ~meas_free
+    stalled_anyway = (meas_stall | (status == S.STALLED_LINE)) & ~meas_free
+    stall = stalled_anyway | (okl & (corr <= 0) & ~meas_free)
+    stall_raw = stalled_anyway | (okl & (raw <= 0) & ~meas_free)
     valid = stall | (okl & ~meas_free & corr.notnull())
 
     sd_line = trend["resid_sd"]
@@ -135,8 +136,8 @@ def calibration_targets(trend: xr.Dataset, points) -> xr.Dataset:
 
     rpm = xr.where(stall, 0.0, corr).where(valid)
     rpm_se = xr.where(stall, se_stall, np.sqrt(vcorr)).where(valid)
-    rpm_raw = xr.where(stall, 0.0, raw).where(valid)
-    rpm_raw_se = xr.where(stall, se_stall, np.sqrt(vraw)).where(valid)
+    rpm_raw = xr.where(stall_raw, 0.0, raw).where(valid)
+    rpm_raw_se = xr.where(stall_raw, se_stall, np.sqrt(vraw)).where(valid)
 
     n = valid.sum(schema.RUN)
     with warnings.catch_warnings():
