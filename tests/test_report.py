@@ -244,3 +244,56 @@ def test_command_on_a_broken_file_exits_2_and_keeps_the_old_page(tmp_path, capsy
     err = capsys.readouterr().err
     assert "trendlines.nc: cannot read this netCDF file" in err
     assert (tmp_path / "report" / "index.html").read_text() == "old page"
+
+
+# --- with the real fit stage -------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def fitted():
+    from sandcal.fit import fit_trendlines
+
+    ex = experiments()
+    return ex, fit_trendlines(ex)
+
+
+def test_table4_is_the_fits_rpm_at_the_pressure(fitted):
+    from sandcal.fit import rpm_at
+
+    ex, tr = fitted
+    page = build(experiments=ex, trendlines=tr, table4_pressure=650)
+    tab = rpm_at(tr, 650)
+    txt = text_of(page, "table4")
+    assert "rpm at 650 kPa" in page
+    for mass in tab["mass"].values:
+        vals = " ".join(
+            report.fmt(round(float(v))) for v in tab["pooled_rpm"].sel(mass=mass).values
+        )
+        assert f"{report.fmt(float(mass))} {vals}" in txt
+
+
+def test_baselines_list_each_sessions_initial_state_and_the_spread(fitted):
+    ex, tr = fitted
+    page = build(trendlines=tr)
+    txt = text_of(page, "baselines")
+    a = float(tr["baseline_intercept"].sel(moisture=2.0, run=2))
+    se = float(tr["baseline_intercept_se"].sel(moisture=2.0, run=2))
+    assert f"2 2 2020-01-15 {report.fmt(a)} ± {report.fmt(se, 2)}" in txt
+    top = float(tr["baseline_range_rpm"].sel(pressure=700.0))
+    assert f"{report.fmt(top)} rpm (largest − smallest) at 700 kPa" in txt
+    # the 700 kPa column holds each run's initial-state line at 700 kPa
+    b = a + 700 * float(tr["baseline_slope"].sel(moisture=2.0, run=2))
+    assert report.fmt(b) in txt
+
+
+def test_make_figures_draws_the_fit_figures(fitted):
+    ex, tr = fitted
+    figs = report.make_figures(ex, tr, None)
+    n_moist = tr.sizes["moisture"]
+    assert len(figs["trendlines"]) == 2 * n_moist  # as read and corrected
+    assert len(figs["baselines"]) == 1 and len(figs["table4"]) == 1
+    page = build(experiments=ex, trendlines=tr, figures=figs)
+    for f in figs.values():
+        for fig, _ in f:
+            plt.close(fig)
+    assert page.count("<img ") == 2 * n_moist + 2

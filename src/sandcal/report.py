@@ -20,6 +20,7 @@ not run is named in its section, with the command that makes it.
 from __future__ import annotations
 
 import base64
+import contextlib
 import datetime as _dt
 import html
 import io
@@ -54,14 +55,14 @@ section { margin-top: 2em; }
 h2 { border-bottom: 2px solid #24364d; padding-bottom: .15em; }
 h3 { margin-bottom: .3em; }
 table { border-collapse: collapse; margin: .5em 0 1em 0; font-size: .9em; background: #fff; }
-th, td { border: 1px solid #cfd6de; padding: .22em .6em; text-align: right; }
+th, td { border: 1px solid #cfd6de; padding: .22em .6em; text-align: right; white-space: nowrap; }
 th { background: #eef2f6; }
 td.text, th.text { text-align: left; }
 td.bad { background: #fde2e1; font-weight: 600; }
 td.na { color: #8a94a0; }
 caption { caption-side: top; text-align: left; font-weight: 600; padding: .2em 0; }
 figure { display: inline-block; margin: .5em 1em 1em 0; vertical-align: top; background: #fff;
-  border: 1px solid #dde3ea; padding: .4em; }
+  border: 1px solid #dde3ea; padding: .4em; max-width: 610px; }
 figure img { max-width: 100%; height: auto; display: block; }
 figcaption { font-size: .88em; color: #44505e; max-width: 640px; }
 .missing { background: #fff6d9; border-left: 4px solid #e0a800; padding: .6em 1em; }
@@ -334,6 +335,16 @@ def _r2_min(tr) -> float:
     return DEFAULT_R2_MIN
 
 
+_STATUS_SHORT = {1: "too few points", 2: "free rotation", 3: "stalled", 4: "no data"}
+
+
+def _status_text(tr, key) -> str:
+    if "line_status" not in tr:
+        return "–"
+    code = int(tr["line_status"].sel(key))
+    return _STATUS_SHORT.get(code, "–")
+
+
 def _r2_section(tr) -> Section:
     sec = Section("r2", "R² of the trendlines")
     if tr is None:
@@ -343,26 +354,30 @@ def _r2_section(tr) -> Section:
     runs = [v.item() for v in tr["run"].values]
     sec.add(
         f'<p class="note">R² of each OLS line, rpm against gauge pressure, per moisture, '
-        f"added mass and run. Cells below {fmt(r2_min)} (the acceptance threshold) are "
-        "highlighted; a dash means no line was fitted (too few contact points, stalled or "
-        "free rotation).</p>"
+        f"added mass and run. Cells below {fmt(r2_min)} (the acceptance threshold, the "
+        "study's lowest accepted R²) are highlighted. Where no line was fitted the cell "
+        "says why: the paddle turned freely (back on the initial-state line), the sand "
+        "stalled it at every pressure, or too few steps were in contact.</p>"
     )
     n_bad = 0
+    low = []
     for m in tr["moisture"].values:
         rows = []
         for mass in tr["mass"].values:
-            vals = [float(r2.sel(moisture=m, mass=mass, run=r)) for r in runs]
-            if all(math.isnan(v) for v in vals):
-                continue
             cells = []
-            for v in vals:
+            for r in runs:
+                key = {"moisture": m, "mass": mass, "run": r}
+                v = float(r2.sel(key))
                 if math.isnan(v):
-                    cells.append(Cell("–", "na"))
+                    cells.append(Cell(_status_text(tr, key), "na"))
                 elif v < r2_min:
                     n_bad += 1
+                    low.append(f"{fmt(m)} %, {fmt(mass)} kg, run {r}: R² = {v:.3f}")
                     cells.append(Cell(f"{v:.3f}", "bad"))
                 else:
                     cells.append(Cell(f"{v:.3f}"))
+            if all(c.text in ("–", "no data") for c in cells):
+                continue
             rows.append([_coord_text(mass), *cells])
         if rows:
             sec.add(
@@ -372,11 +387,16 @@ def _r2_section(tr) -> Section:
                     caption=f"{_coord_text(m)} % moisture",
                 )
             )
-    sec.parts.insert(
-        1,
-        f"<p><b>{n_bad}</b> line(s) below R² = {fmt(r2_min)}.</p>",
-    )
+    head = f"<p><b>{n_bad}</b> line(s) below R² = {fmt(r2_min)}"
+    head += (": " + "; ".join(_e(x) for x in low) + ".</p>") if low else ".</p>"
+    sec.parts.insert(1, head)
     return sec
+
+
+def _pm(value, se) -> str:
+    if _is_nan(value):
+        return "–"
+    return f"{fmt(value)} ± {fmt(se, 2)}" if not _is_nan(se) else fmt(value)
 
 
 def _trendline_section(tr, figures) -> Section:
@@ -384,28 +404,50 @@ def _trendline_section(tr, figures) -> Section:
     if tr is None:
         return sec.add(missing("No trendlines yet.", "sandcal fit"))
     sec.add(
-        '<p class="note">Each line is rpm = intercept + slope · pressure, fitted to the '
-        "repeats of the steps where the paddle is in contact with the sand.</p>"
+        '<p class="note">Each line is rpm = intercept + slope · pressure, fitted to all the '
+        "repeats of the steps where the paddle is in contact with the sand (ordinary least "
+        "squares), per moisture content, added mass and run. Stalled steps (0 rpm) and "
+        "free rotation (back on the day's initial-state line) are marked and left out of "
+        "the fit. The corrected figures move every run onto the pooled initial state.</p>"
     )
+    figs = _figs(figures, "trendlines")
+    sec.add(*figs) if figs else sec.add('<p class="note">No trendline figures were drawn.</p>')
+    has = {n: n in tr for n in ("slope_se", "intercept_se", "odr_slope", "n_steps")}
     rows = []
     for m in tr["moisture"].values:
         for mass in tr["mass"].values:
             for r in tr["run"].values:
-                sl = float(tr["slope"].sel(moisture=m, mass=mass, run=r))
+                key = {"moisture": m, "mass": mass, "run": r}
+                sl = float(tr["slope"].sel(key))
                 if math.isnan(sl):
                     continue
-                ic = float(tr["intercept"].sel(moisture=m, mass=mass, run=r))
-                r2 = float(tr["r2"].sel(moisture=m, mass=mass, run=r))
-                rows.append([_coord_text(m), _coord_text(mass), _coord_text(r), sl, ic, r2])
-    figs = _figs(figures, "trendlines")
-    if figs:
-        sec.add(*figs)
-    else:
-        sec.add('<p class="note">No trendline figures were drawn.</p>')
+                g = {n: float(tr[n].sel(key)) if has[n] else math.nan for n in has}
+                rows.append(
+                    [
+                        _coord_text(m),
+                        _coord_text(mass),
+                        _coord_text(r),
+                        _pm(sl, g["slope_se"]),
+                        _pm(float(tr["intercept"].sel(key)), g["intercept_se"]),
+                        float(tr["r2"].sel(key)),
+                        g["odr_slope"],
+                        g["n_steps"],
+                    ]
+                )
     sec.add(
-        "<details><summary>All fitted lines (OLS)</summary>"
+        "<details><summary>All fitted lines (OLS, with the errors-in-variables slope)"
+        "</summary>"
         + table(
-            ["moisture [%]", "mass [kg]", "run", "slope [rpm/kPa]", "intercept [rpm]", "R²"],
+            [
+                "moisture [%]",
+                "mass [kg]",
+                "run",
+                "slope ± se [rpm/kPa]",
+                "intercept ± se [rpm]",
+                "R²",
+                "York slope [rpm/kPa]",
+                "steps",
+            ],
             rows,
         )
         + "</details>"
@@ -420,73 +462,118 @@ def _baseline_section(tr, targets, figures) -> Section:
     sec.add(
         '<p class="note">The mass-0 line of each run is that day\'s initial state: the motor '
         "turning the paddle with no sand. It differs from day to day, so every run's rpm is "
-        "corrected to the pooled initial state: rpm − baseline<sub>run</sub>(p) + "
-        "baseline<sub>ref</sub>(p).</p>"
+        "corrected to the reference initial state (the mean of the valid mass-0 lines): "
+        "rpm − baseline<sub>run</sub>(p) + baseline<sub>ref</sub>(p).</p>"
     )
-    if targets is not None and "baseline_rpm" in targets:
-        b = targets["baseline_rpm"]
-        pts = [v.item() for v in targets["point"].values]
-        rows = []
-        for m in targets["moisture"].values:
-            for r in targets["run"].values:
-                vals = [float(b.sel(moisture=m, run=r, point=p)) for p in pts]
-                if all(math.isnan(v) for v in vals):
-                    continue
-                rows.append([_coord_text(m), _coord_text(r), *vals])
-        if "baseline_ref_rpm" in targets:
-            ref = [float(targets["baseline_ref_rpm"].sel(point=p)) for p in pts]
-            rows.append(["pooled", "all", *ref])
-        sec.add(
-            table(
-                ["moisture [%]", "run", *[f"rpm at {fmt(p)} kPa" for p in pts]],
-                rows,
-                caption="Initial-state rpm (mass 0) per session, and the pooled reference",
-            )
-        )
-        if "baseline_rpm" in targets and rows:
-            spread = float(b.max() - b.min()) if b.notnull().any() else math.nan
-            sec.add(
-                f"<p>Spread of the initial state across sessions: {fmt(spread)} rpm "
-                f"(largest − smallest, over all points shown).</p>"
-            )
     sec.add(*_figs(figures, "baselines"))
+    if "baseline_intercept" not in tr:
+        return sec.add(missing("These trendlines carry no initial-state lines."))
+    pts = [v.item() for v in targets["point"].values] if targets is not None else []
+    rows = []
+    for m in tr["moisture"].values:
+        for r in tr["run"].values:
+            key = {"moisture": m, "run": r}
+            a = float(tr["baseline_intercept"].sel(key))
+            if math.isnan(a):
+                continue
+            row = [_coord_text(m), _coord_text(r)]
+            row.append(
+                _isodate(tr["session_date"].sel(key).values) if "session_date" in tr else "–"
+            )
+            row.append(_pm(a, float(tr["baseline_intercept_se"].sel(key))))
+            row.append(
+                _pm(float(tr["baseline_slope"].sel(key)), float(tr["baseline_slope_se"].sel(key)))
+            )
+            if targets is not None:
+                row += [float(targets["baseline_rpm"].sel(moisture=m, run=r, point=p)) for p in pts]
+            row.append(bool(tr["baseline_valid"].sel(key)) if "baseline_valid" in tr else "–")
+            rows.append(row)
+    if "baseline_ref_intercept" in tr:
+        ref = ["reference", "pooled", "–"]
+        ref.append(_pm(float(tr["baseline_ref_intercept"]), float(tr["baseline_ref_intercept_se"])))
+        ref.append(_pm(float(tr["baseline_ref_slope"]), float(tr["baseline_ref_slope_se"])))
+        if targets is not None:
+            ref += [float(targets["baseline_ref_rpm"].sel(point=p)) for p in pts]
+        ref.append("–")
+        rows.append(ref)
+    sec.add(
+        table(
+            [
+                "moisture [%]",
+                "run",
+                "date",
+                "intercept ± se [rpm]",
+                "slope ± se [rpm/kPa]",
+                *[f"rpm at {fmt(p)} kPa" for p in pts],
+                "in reference",
+            ],
+            rows,
+            caption="Initial-state (mass 0) line per session, and the reference",
+        )
+    )
+    if "baseline_range_rpm" in tr and tr["baseline_range_rpm"].notnull().any():
+        rng = tr["baseline_range_rpm"].dropna("pressure")
+        pmax = float(rng["pressure"].max())
+        top = float(rng.sel(pressure=pmax))
+        spread = f"{fmt(top)} rpm (largest − smallest) at {fmt(pmax)} kPa"
+        if "baseline_spread_rpm" in tr:
+            sd = float(tr["baseline_spread_rpm"].sel(pressure=pmax))
+            spread += f"; standard deviation {fmt(sd)} rpm"
+        sec.add(f"<p>Spread of the initial states over runs and moistures: {_e(spread)}.</p>")
     return sec
 
 
-def _table4_section(targets, pressure: float, tr_present: bool = True) -> Section:
-    sec = Section("table4", f"rpm at {fmt(pressure)} kPa (Table 4 of the study)")
-    if targets is None or "pooled_rpm" not in targets:
-        if targets is None and tr_present:
-            return sec.add(missing("The trendlines could not be evaluated at this pressure."))
-        return sec.add(missing("No trendlines yet.", "sandcal fit"))
-    if "rpm_raw" in targets:
-        raw = targets["rpm_raw"].sel(point=pressure).mean("run", skipna=True)
-    else:
-        raw = None
-    pooled = targets["pooled_rpm"].sel(point=pressure)
-    moist = [v.item() for v in targets["moisture"].values]
+def _rpm_at(trendlines, pressure):
+    if trendlines is None:
+        return None
+    try:
+        from .fit import rpm_at
+    except ImportError:  # fit stage not installed
+        return None
+    try:
+        return rpm_at(trendlines, pressure)
+    except Exception as exc:  # noqa: BLE001 - the page still shows what it can
+        log.warning("could not evaluate the trendlines at %s kPa: %s", pressure, exc)
+        return None
+
+
+def _mass_by_moisture(da, moist, digits=0) -> list[list]:
     rows = []
-    for mass in targets["mass"].values:
-        vals = [float(pooled.sel(moisture=m, mass=mass)) for m in moist]
+    for mass in da["mass"].values:
+        vals = [float(da.sel(moisture=m, mass=mass)) for m in moist]
         if all(math.isnan(v) for v in vals):
             continue
-        rows.append([_coord_text(mass), *[round(v) if not math.isnan(v) else v for v in vals]])
+        rows.append([_coord_text(mass), *[v if math.isnan(v) else round(v, digits) for v in vals]])
+    return rows
+
+
+def _table4_section(tab, targets, pressure: float, figures, tr_present: bool = True) -> Section:
+    sec = Section("table4", f"rpm at {fmt(pressure)} kPa (Table 4 of the study)")
+    if tab is None:
+        if tr_present:
+            return sec.add(missing("The trendlines could not be evaluated at this pressure."))
+        return sec.add(missing("No trendlines yet.", "sandcal fit"))
+    moist = [v.item() for v in tab["moisture"].values]
     sec.add(
-        '<p class="note">Trendline rpm at this pressure per added mass and moisture content, '
-        "baseline-corrected and pooled over the runs, laid out like the study's Table 4. A "
-        "dash: no valid line (stalled, or never tested at that mass).</p>",
-        table(["mass [kg]", *[f"{fmt(m)} % moisture" for m in moist]], rows),
+        '<p class="note">Trendline rpm at this gauge pressure per added mass and moisture '
+        "content, as read (not baseline-corrected), the mean over the runs, laid out like the "
+        "study's Table 4. 0: stalled. Free rotation takes the day's initial-state line. A "
+        "dash: no value (never tested at that mass, or no valid line).</p>",
+        table(
+            ["mass [kg]", *[f"{fmt(m)} % moisture" for m in moist]],
+            _mass_by_moisture(tab["pooled_rpm"], moist),
+        ),
     )
-    if raw is not None:
-        rows = []
-        for mass in targets["mass"].values:
-            vals = [float(raw.sel(moisture=m, mass=mass)) for m in moist]
-            if all(math.isnan(v) for v in vals):
-                continue
-            rows.append([_coord_text(mass), *[round(v) if not math.isnan(v) else v for v in vals]])
+    sec.add(*_figs(figures, "table4"))
+    if targets is not None and "pooled_rpm" in targets and pressure in targets["point"].values:
+        corr = targets["pooled_rpm"].sel(point=pressure)
         sec.add(
-            "<details><summary>Uncorrected (mean of the runs' own lines)</summary>"
-            + table(["mass [kg]", *[f"{fmt(m)} % moisture" for m in moist]], rows)
+            "<details><summary>Baseline-corrected (the calibration targets at this pressure)"
+            "</summary>"
+            + table(
+                ["mass [kg]", *[f"{fmt(m)} % moisture" for m in moist]],
+                _mass_by_moisture(corr, moist),
+            )
             + "</details>"
         )
     return sec
@@ -643,7 +730,13 @@ def build_report(
         _trendline_section(trendlines, figures),
         _r2_section(trendlines),
         _baseline_section(trendlines, targets, figures),
-        _table4_section(targets, float(table4_pressure), trendlines is not None),
+        _table4_section(
+            _rpm_at(trendlines, float(table4_pressure)),
+            targets,
+            float(table4_pressure),
+            figures,
+            trendlines is not None,
+        ),
     ]
     sections.extend(_calibration_sections(calibration, figures))
     sections.append(
@@ -706,16 +799,92 @@ def _calibration_sections(cal, figures) -> list[Section]:
     return [mapping, mve, runs]
 
 
-def make_figures(experiments=None, trendlines=None, calibration=None) -> dict[str, list]:
+def _draw(out, key, caption, fn, *args, **kw):
+    """Call one plot function; a figure that fails is logged and left out."""
+    try:
+        ax = fn(*args, **kw)
+    except Exception as exc:  # noqa: BLE001 - one broken figure must not sink the page
+        log.warning("figure '%s' not drawn: %s", caption, exc)
+        return
+    fig = getattr(ax, "figure", ax)
+    with contextlib.suppress(Exception):
+        fig.tight_layout()
+    out.setdefault(key, []).append((fig, caption))
+
+
+def make_figures(
+    experiments=None,
+    trendlines=None,
+    calibration=None,
+    *,
+    table4_pressure: float = TABLE4_PRESSURE,
+) -> dict[str, list]:
     """Draw the report's figures with the stages' plot functions.
+
+    Parameters
+    ----------
+    experiments, trendlines, calibration : xarray.Dataset or None
+        The stage outputs; a stage that is ``None`` contributes nothing.
+    table4_pressure : float
+        Pressure of the rpm-vs-moisture figure [kPa].
 
     Returns
     -------
     dict
-        Section id -> list of ``(matplotlib.figure.Figure, caption)``. A stage
-        that is ``None`` contributes nothing.
+        Section id -> list of ``(matplotlib.figure.Figure, caption)``.
     """
-    return {}
+    out: dict[str, list] = {}
+    if trendlines is not None:
+        from . import plot
+
+        for m in trendlines["moisture"].values:
+            mt = fmt(float(m))
+            _draw(
+                out,
+                "trendlines",
+                f"{mt} % moisture: readings and trendlines as read, "
+                "runs in their colours, masses at the line ends",
+                plot.plot_trendlines,
+                trendlines,
+                m,
+            )
+            _draw(
+                out,
+                "trendlines",
+                f"{mt} % moisture: baseline-corrected readings and lines",
+                plot.plot_trendlines,
+                trendlines,
+                m,
+                corrected=True,
+            )
+        _draw(
+            out,
+            "baselines",
+            "Initial-state (mass 0) lines per moisture and run, with the reference",
+            plot.plot_initial_states,
+            trendlines,
+        )
+        tab = _rpm_at(trendlines, table4_pressure)
+        if tab is not None:
+            _draw(
+                out,
+                "table4",
+                f"rpm against moisture content at {fmt(table4_pressure)} kPa",
+                plot.plot_rpm_vs_moisture,
+                tab,
+            )
+    if calibration is not None:
+        out.update(_calibration_figures(calibration))
+    return out
+
+
+def _calibration_figures(cal) -> dict[str, list]:
+    out: dict[str, list] = {}
+    try:
+        from . import plot_calibration  # noqa: F401
+    except ImportError:
+        return out
+    return out
 
 
 def render(stages, *, table4_pressure: float = TABLE4_PRESSURE, **kw) -> str:
@@ -725,7 +894,12 @@ def render(stages, *, table4_pressure: float = TABLE4_PRESSURE, **kw) -> str:
     """
     import matplotlib.pyplot as plt
 
-    figures = make_figures(stages.experiments, stages.trendlines, stages.calibration)
+    figures = make_figures(
+        stages.experiments,
+        stages.trendlines,
+        stages.calibration,
+        table4_pressure=table4_pressure,
+    )
     try:
         return build_report(
             stages.experiments,
