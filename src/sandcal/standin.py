@@ -243,7 +243,9 @@ def make_targets(
         rpm[:, 0, :, :] = ref[None, :, None] + rng.normal(0.0, rpm_se / 3, size=(moist.size, points.size, runs))
     base = ref[None, :, None] + offset + rng.normal(0.0, rpm_se / 3, size=(moist.size, points.size, runs))
     raw = rpm + (base - ref[None, :, None])[:, None, :, :]
-    pooled = np.nanmean(rpm, axis=-1) if runs else rpm
+    with np.errstate(invalid="ignore"):
+        valid_any = np.isfinite(rpm).any(axis=-1)
+        pooled = np.where(valid_any, np.nansum(np.nan_to_num(rpm), axis=-1) / max(runs, 1), np.nan)
     pooled_se = np.where(np.isnan(pooled), np.nan, rpm_se / math.sqrt(runs))
     dims4 = ("moisture", "mass", "point", "run")
     ds = xr.Dataset(

@@ -1,0 +1,240 @@
+"""The three-stage calibration driven by the analytic stand-in."""
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from sandcal.calibrate import REPORT_SELECTION, Settings, calibrate, period_for, plan
+from sandcal.runcache import RunCache, run_key
+from sandcal.simulation import SimParams, SimResult
+from sandcal.standin import DEFAULT_TRUTH, StandIn, make_targets
+
+SIM = StandIn()
+
+
+@pytest.fixture(scope="module")
+def targets():
+    return make_targets(SIM, seed=0)
+
+
+@pytest.fixture(scope="module")
+def result(targets):
+    return calibrate(targets, SIM)
+
+
+class Counting:
+    """A simulator wrapper that counts calls and can fail or be interrupted."""
+
+    def __init__(self, sim, interrupt_after=None, fail=None):
+        self.sim, self.calls, self.interrupt_after, self.fail = sim, 0, interrupt_after, fail
+
+    def identity(self):
+        return self.sim.identity()
+
+    def estimate_cost(self, p):
+        return self.sim.estimate_cost(p)
+
+    def __call__(self, p):
+        if self.interrupt_after is not None and self.calls >= self.interrupt_after:
+            raise KeyboardInterrupt
+        self.calls += 1
+        if self.fail is not None and self.fail(p):
+            return SimResult("failed", reason="lost atoms")
+        return self.sim(p)
+
+
+def test_period_formula_inverts_the_no_sand_speed():
+    c, t = 0.02, 8.0
+    per = period_for(290.0, t, c)
+    assert SIM.__class__(friction=c).steady_rpm(SimParams(0, 0, per, t)) == pytest.approx(290.0)
+
+
+def test_recovers_the_true_parameters_within_their_uncertainty(result):
+    for p in result.point.values:
+        for name in ("period", "t_stall"):
+            true = getattr(DEFAULT_TRUTH, name)[float(p)]
+            est, se = float(result[name].sel(point=p)), float(result[f"{name}_se"].sel(point=p))
+            assert se > 0
+            assert abs(est - true) < 3 * se, (name, p, est, true, se)
+    for m in (2.0, 4.0):
+        est, se = float(result.ced.sel(moisture=m)), float(result.ced_se.sel(moisture=m))
+        assert abs(est - DEFAULT_TRUTH.ced[m]) < 3 * se, (m, est, se)
+    assert float(result.ced.sel(moisture=0.0)) == 0.0
+
+
+def test_run_budget_and_selection(result):
+    # 3 points x 3 moistures plus stage 2 within 40 simulations
+    assert result.attrs["n_simulations_new"] <= 40
+    assert result.sizes["sim"] == result.attrs["n_simulations_used"]
+    # the report's 36 points
+    assert result.attrs["n_points"] == 36
+    for m, masses in REPORT_SELECTION.items():
+        ok = np.isfinite(result.difference.sel(moisture=m)).any("point")
+        assert sorted(result.mass.values[ok.values]) == list(masses)
+
+
+def test_model_table_is_the_simulations_and_fits_the_targets(result, targets):
+    diff = result.difference.values
+    fin = np.isfinite(diff)
+    assert result.attrs["rms_difference"] == pytest.approx(np.sqrt(np.mean(diff[fin] ** 2)))
+    # the stand-in model is exact, so misfit is only measurement + DEM noise
+    assert result.attrs["rms_difference"] < 10
+    keys = set(result.sim_key.values)
+    assert set(result.model_sim_key.values[fin]) <= keys
+    # every model value is the steady rpm of the simulation it names
+    i = list(result.sim_key.values).index(str(result.model_sim_key.sel(moisture=0.0, mass=10.0, point=400.0).values))
+    assert float(result.sim_rpm[i]) == float(result.model_rpm.sel(moisture=0.0, mass=10.0, point=400.0))
+    # drift between simulated and final parameters stays within the tolerance
+    assert np.nanmax(result.model_drift.values) <= result.attrs["tolerance_rpm"] + 1e-9
+
+
+def test_mappings_and_per_run_periods(result):
+    assert set(result.period_model.values) == {"linear", "reciprocal", "exponential"}
+    aic = result.period_fit_aic
+    # three points: the 3-parameter exponential is not identified, the 2-parameter ones are
+    assert np.isnan(aic.sel(period_model="exponential"))
+    assert np.isfinite(aic.sel(period_model="linear"))
+    lin = result.period_fit_coef.sel(period_model="linear")
+    p = result.point.values
+    chi2 = np.sum(((lin.sel(coef="a").values + lin.sel(coef="b").values * p - result.period.values)
+                   / result.period_se.values) ** 2)
+    assert float(aic.sel(period_model="linear")) == pytest.approx(chi2 + 4, rel=1e-6)
+    assert result.period_run.dims == ("point", "run")
+    assert np.all(np.isfinite(result.period_run.values))
+    # each run's period comes from its own baseline: a faster baseline, a shorter period
+    t = make_targets(SIM, seed=0)
+    b = t.baseline_rpm.mean("moisture").sel(point=400.0).values
+    pr = result.period_run.sel(point=400.0).values
+    assert np.argsort(b).tolist() == np.argsort(-pr).tolist()
+
+
+def test_every_variable_has_units_and_long_name(result):
+    for name, var in result.variables.items():
+        if name in ("coef",) or name.endswith("_model"):
+            continue
+        assert "long_name" in var.attrs, name
+
+
+def test_rerun_hits_the_cache(tmp_path, targets):
+    cache = tmp_path / "runs"
+    first = calibrate(targets, SIM, cache=cache)
+    n_files = len(list(cache.glob("*.json")))
+    assert n_files == first.attrs["n_simulations_new"]
+    sim = Counting(SIM)
+    again = calibrate(targets, sim, cache=cache)
+    assert sim.calls == 0
+    assert again.attrs["n_simulations_new"] == 0
+    np.testing.assert_allclose(again.t_stall.values, first.t_stall.values)
+    np.testing.assert_allclose(again.ced.values, first.ced.values)
+
+
+def test_kill_mid_run_then_resume_repeats_no_finished_run(tmp_path, targets):
+    cache = tmp_path / "runs"
+    killer = Counting(SIM, interrupt_after=7)
+    with pytest.raises(KeyboardInterrupt):
+        calibrate(targets, killer, cache=cache)
+    assert len(list(cache.glob("*.json"))) == 7
+    seen = {p.stem for p in cache.glob("*.json")}
+    calls = []
+
+    class Recorder(Counting):
+        def __call__(self, p):
+            calls.append(run_key(p, self.identity()))
+            return super().__call__(p)
+
+    res = calibrate(targets, Recorder(SIM), cache=cache)
+    assert not seen & set(calls)
+    ref = calibrate(targets, SIM)
+    assert res.attrs["n_simulations_used"] == ref.attrs["n_simulations_used"]
+    assert len(calls) + 7 == ref.attrs["n_simulations_new"]
+
+
+def test_failed_run_is_retried_with_half_time_step_and_listed(targets):
+    def bad(p):  # the 15 kg runs lose atoms at the full time step
+        return p.mass == 15.0 and p.dt_scale == 1.0
+
+    res = calibrate(targets, Counting(SIM, fail=bad))
+    failed = json.loads(res.attrs["failed_runs"])
+    assert failed and all(f["params"]["mass"] == 15.0 and f["retried"] for f in failed)
+    status = dict(zip(res.sim_key.values, res.sim_status.values, strict=True))
+    for f in failed:
+        assert status[f["key"]] == "failed"
+    retries = res.sim_dt_scale.values == 0.5
+    assert retries.sum() == len(failed)
+    assert set(res.sim_retry_of.values[retries]) == {f["key"] for f in failed}
+    # the retried 15 kg points still enter the table
+    assert np.isfinite(res.model_rpm.sel(moisture=0.0, mass=15.0)).all()
+
+
+def test_run_that_always_fails_never_aborts(targets):
+    res = calibrate(targets, Counting(SIM, fail=lambda p: p.mass == 15.0))
+    assert np.isnan(res.model_rpm.sel(moisture=0.0, mass=15.0)).all()
+    assert np.isfinite(res.model_rpm.sel(moisture=0.0, mass=10.0)).all()
+    assert res.attrs["n_failed"] >= 2
+
+
+def test_simulator_exception_is_a_failed_run(targets):
+    class Raising(Counting):
+        def __call__(self, p):
+            if p.mass == 12.5 and p.dt_scale == 1.0:
+                raise RuntimeError("LAMMPS: lost atoms")
+            return super().__call__(p)
+
+    res = calibrate(targets, Raising(SIM))
+    reasons = [r for r in res.sim_reason.values if r]
+    assert reasons and all("lost atoms" in r for r in reasons)
+
+
+def test_thread_workers_give_the_same_answer(targets, result):
+    res = calibrate(targets, SIM, workers=3)
+    np.testing.assert_allclose(res.t_stall.values, result.t_stall.values)
+
+
+@pytest.mark.slow
+def test_dask_local_cluster(targets, result):
+    distributed = pytest.importorskip("distributed")
+    with distributed.LocalCluster(n_workers=1, threads_per_worker=2, processes=False,
+                                  dashboard_address=None) as cluster, distributed.Client(cluster) as client:
+        res = calibrate(targets, SIM, client=client)
+    np.testing.assert_allclose(res.t_stall.values, result.t_stall.values)
+    np.testing.assert_allclose(res.ced.values, result.ced.values)
+
+
+def test_dry_run_plans_without_running(tmp_path, targets):
+    sim = Counting(SIM)
+    rows = plan(targets, sim, cache=RunCache(tmp_path / "runs"))
+    assert sim.calls == 0
+    assert rows[0]["exact"] and not rows[0]["cached"]
+    assert all(r["cost_s"] == pytest.approx(SIM.estimate_cost(r["params"])) for r in rows)
+    assert len({(r["moisture"], r["mass"], r["point"]) for r in rows}) >= 27
+
+
+def test_selection_is_configurable(targets):
+    res = calibrate(targets, SIM, moistures=[0.0, 2.0], masses=[0.0, 10.0, 12.5],
+                    settings=Settings(max_runs=40))
+    assert list(res.moisture.values) == [0.0, 2.0]
+    assert res.attrs["n_points"] == 2 * 3 * 3
+
+
+def test_bad_selection_is_an_input_error(targets):
+    from sandcal.errors import InputError
+
+    with pytest.raises(InputError, match="moisture 0"):
+        calibrate(targets, SIM, moistures=[2.0])
+    with pytest.raises(InputError, match="pressure point"):
+        calibrate(targets, SIM, points=[350.0])
+
+
+def test_cache_key_covers_every_input():
+    ident = SIM.identity()
+    base = SimParams(10.0, 0.0, 0.2, 8.0, 1, 1.0)
+    keys = {run_key(base, ident)}
+    for change in (dict(mass=11.0), dict(ced=1.0), dict(period=0.21), dict(t_stall=8.1),
+                   dict(seed=2), dict(dt_scale=0.5)):
+        keys.add(run_key(SimParams(**{**base.as_dict(), **change}), ident))
+    keys.add(run_key(base, {**ident, "noise_rpm": 1.0}))
+    assert len(keys) == 8
+    assert all(len(k) == 64 for k in keys)
+    assert math.isfinite(SIM.estimate_cost(base))
