@@ -4,14 +4,14 @@ from __future__ import annotations
 
 import math
 import re
+from pathlib import Path
 
 import numpy as np
 import pytest
 import xarray as xr
 
-from sandcal.dem import Simulator, engine
+from sandcal.dem import Simulator, deck, engine
 from sandcal.dem import config as cf
-from sandcal.dem import deck
 from sandcal.simulation import SimParams
 
 pytestmark = pytest.mark.lammps
@@ -133,9 +133,8 @@ def test_bed_mass_torque_balance_and_reuse(tmp_path, beds):
     assert again.ok and (bed / "bed.restart").stat().st_mtime_ns == mtime
     assert again.extra["fill_wall_s"] == res.extra["fill_wall_s"]
     # the deck is saved next to the results
-    assert (
-        "read_restart" in (tmp_path / "runs" / again.workdir.split("/")[-1] / "run.in").read_text()
-    )
+    assert "read_restart" in (Path(again.workdir) / "run.in").read_text()
+    assert (Path(again.workdir) / "series.nc").exists()
 
 
 @pytest.mark.slow
