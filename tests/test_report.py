@@ -87,7 +87,8 @@ def test_summary_counts_equal_the_dataset():
     assert f"{n_read} of {ex['rpm'].size} cells" in txt
     assert f"readings of 0 rpm (stalled) {int((ex['rpm'] == 0).sum())}" in txt
     # the one OL reading makes exactly one step short of repeats
-    assert "steps with fewer repeats than the most seen 1 (max 5 repeats)" in txt
+    n_steps = int(ex["rpm"].notnull().any("repeat").sum())
+    assert f"readings (repeats) 4 readings: 1, 5 readings: {n_steps - 1}" in txt
     # one row per session, with its date, temperature and folder
     assert "2020-01-13 24 25 0–10" in txt
     assert "mc2_r2" in txt
@@ -242,8 +243,19 @@ def test_command_on_a_broken_file_exits_2_and_keeps_the_old_page(tmp_path, capsy
     (tmp_path / "trendlines.nc").write_text("not netcdf")
     assert main(["report", "--processed", str(tmp_path)]) == 2
     err = capsys.readouterr().err
-    assert "trendlines.nc: cannot read this netCDF file" in err
+    assert "trendlines.nc: not a netCDF trendlines file" in err
+    assert "Traceback" not in err
     assert (tmp_path / "report" / "index.html").read_text() == "old page"
+
+
+def test_command_on_a_foreign_netcdf_exits_2(tmp_path, capsys):
+    import xarray as xr
+
+    xr.Dataset({"t": ("x", [1.0, 2.0])}).to_netcdf(tmp_path / "calibration.nc")
+    assert main(["report", "--processed", str(tmp_path)]) == 2
+    err = capsys.readouterr().err
+    assert "calibration.nc: not a sandcal calibration file" in err
+    assert not (tmp_path / "report" / "index.html").exists()
 
 
 # --- with the real fit stage -------------------------------------------------

@@ -66,6 +66,7 @@ figure { display: inline-block; margin: .5em 1em 1em 0; vertical-align: top; bac
 figure img { max-width: 100%; height: auto; display: block; }
 figcaption { font-size: .88em; color: #44505e; max-width: 640px; }
 .missing { background: #fff6d9; border-left: 4px solid #e0a800; padding: .6em 1em; }
+.row { display: flex; flex-wrap: wrap; gap: 0 1.6em; align-items: flex-start; }
 .note { color: #44505e; font-size: .92em; }
 code { background: #eef2f6; padding: 0 .25em; border-radius: 3px; }
 dl.kv { display: grid; grid-template-columns: max-content auto; gap: .15em 1.2em; }
@@ -226,7 +227,11 @@ def _values(da) -> list:
 
 
 def _coord_text(value) -> str:
-    return fmt(value.item() if isinstance(value, np.generic) else value)
+    """A coordinate value as written in the lab sheet (``11.25``, ``2.5``, ``700``)."""
+    value = value.item() if isinstance(value, np.generic) else value
+    if isinstance(value, float):
+        return "–" if math.isnan(value) else f"{value:g}"
+    return str(value)
 
 
 def _isodate(value) -> str:
@@ -252,8 +257,9 @@ def _summary_section(ex) -> Section:
     n_zero = int((rpm == 0).sum())
     steps = rpm.notnull().any("repeat")
     n_steps = int(steps.sum())
-    per_step = rpm.notnull().sum("repeat").where(steps)
-    odd_steps = int(((per_step != per_step.max()) & steps).sum()) if n_steps else 0
+    per_step = rpm.notnull().sum("repeat").values[steps.values]
+    counts, freq = np.unique(per_step, return_counts=True)
+    repeats = ", ".join(f"{int(c)} readings: {int(f)}" for c, f in zip(counts, freq, strict=True))
     sessions = int(ex["rpm"].notnull().any(("mass", "pressure", "repeat")).sum())
     sec.add(
         '<p class="note">The bundled campaign in <code>raw/</code> is reconstructed from the '
@@ -279,10 +285,7 @@ def _summary_section(ex) -> Section:
         ("readings", f"{n_read} of {n_cells} cells (the rest: not read, or OL)"),
         ("readings of 0 rpm (stalled)", n_zero),
         ("steps (moisture, mass, pressure, run) with readings", n_steps),
-        (
-            "steps with fewer repeats than the most seen",
-            f"{odd_steps} (max {ex.sizes['repeat']} repeats)",
-        ),
+        ("steps by number of readings (repeats)", repeats or "–"),
     ]
     sec.add(
         '<dl class="kv">' + "".join(f"<dt>{_e(k)}</dt><dd>{_e(v)}</dd>" for k, v in facts) + "</dl>"
@@ -302,7 +305,7 @@ def _summary_section(ex) -> Section:
                 float(sel["ambient_temperature"]) if "ambient_temperature" in sel else math.nan
             )
             row.append(float(sel["pressure_error"]) if "pressure_error" in sel else math.nan)
-            row.append(f"{fmt(float(masses.min()))}–{fmt(float(masses.max()))}")
+            row.append(f"{_coord_text(float(masses.min()))}–{_coord_text(float(masses.max()))}")
             row.append(got)
             row.append(str(sel["source_folder"].values) if "source_folder" in sel else "–")
             rows.append(row)
@@ -361,6 +364,7 @@ def _r2_section(tr) -> Section:
     )
     n_bad = 0
     low = []
+    tables = []
     for m in tr["moisture"].values:
         rows = []
         for mass in tr["mass"].values:
@@ -380,13 +384,14 @@ def _r2_section(tr) -> Section:
                 continue
             rows.append([_coord_text(mass), *cells])
         if rows:
-            sec.add(
+            tables.append(
                 table(
                     ["mass [kg]", *[f"run {r}" for r in runs]],
                     rows,
                     caption=f"{_coord_text(m)} % moisture",
                 )
             )
+    sec.add('<div class="row">' + "\n".join(tables) + "</div>")
     head = f"<p><b>{n_bad}</b> line(s) below R² = {fmt(r2_min)}"
     head += (": " + "; ".join(_e(x) for x in low) + ".</p>") if low else ".</p>"
     sec.parts.insert(1, head)
@@ -783,6 +788,55 @@ sandcal {_e(versions.get("sandcal", "?"))}</p></header>
 """
 
 
+def _json_attr(ds, key, default=None):
+    v = ds.attrs.get(key)
+    if v is None:
+        return default
+    if isinstance(v, str):
+        try:
+            return json.loads(v)
+        except ValueError:
+            return v
+    return v
+
+
+def _r1(v: float) -> float:
+    """rpm to one decimal (a difference of 1e-5 rpm reads as 0)."""
+    return v if math.isnan(v) else round(v, 1) + 0.0
+
+
+def _f(ds, name, **sel) -> float:
+    if name not in ds:
+        return math.nan
+    return float(ds[name].sel(sel)) if sel else float(ds[name])
+
+
+def _mapping_table(cal, name: str, best: str | None, x_label: str) -> str:
+    dim = f"{name}_model"
+    if f"{name}_fit_coef" not in cal:
+        return ""
+    coefs = [str(c) for c in cal["coef"].values] if "coef" in cal.coords else []
+    rows = []
+    for model in cal[dim].values:
+        c = cal[f"{name}_fit_coef"].sel({dim: model}).values
+        se = cal[f"{name}_fit_coef_se"].sel({dim: model}).values
+        formula = str(cal[f"{name}_fit_formula"].sel({dim: model}).values)
+        cells = [_pm(float(a), float(b)) for a, b in zip(c, se, strict=True)]
+        rows.append(
+            [
+                str(model) + (" (best)" if str(model) == best else ""),
+                formula,
+                *cells,
+                float(cal[f"{name}_fit_aic"].sel({dim: model})),
+            ]
+        )
+    return table(
+        ["model", f"formula (x: {x_label})", *coefs, "AIC"],
+        rows,
+        caption=f"Fitted mappings of {name.replace('_', ' ')}, compared by AIC",
+    )
+
+
 def _calibration_sections(cal, figures) -> list[Section]:
     mapping = Section("mappings", "Calibration mappings")
     mve = Section("model-vs-experiment", "Model vs experiment")
@@ -792,9 +846,202 @@ def _calibration_sections(cal, figures) -> list[Section]:
             "Calibration has not been run yet.", "sandcal calibrate --points 300,400,500"
         )
         return [mapping.add(note), mve.add(note), runs.add(note)]
-    mapping.add(_generic_tables(cal, [v for v in cal.data_vars]))
+    ident = _json_attr(cal, "simulator_identity", {})
+    sim_name = ident.get("simulator", "?") if isinstance(ident, dict) else str(ident)
+    if "standin" in str(sim_name):
+        warn = (
+            '<p class="missing">These numbers come from the analytic stand-in simulator '
+            "(<code>sandcal.standin</code>), a demonstration with a known answer, not the "
+            "LAMMPS model of the rig. <code>sandcal calibrate --preset fast</code> calibrates "
+            "the DEM model.</p>"
+        )
+        for s in (mapping, mve, runs):
+            s.add(warn)
+    best = _json_attr(cal, "best_mapping", {}) or {}
+    mapping.add(
+        f'<p class="note">Simulator: <code>{_e(sim_name)}</code>'
+        + (
+            f", preset <code>{_e(ident.get('preset'))}</code>"
+            if isinstance(ident, dict) and ident.get("preset")
+            else ""
+        )
+        + ". Stage 1 finds the drive period at each pressure point from the no-sand "
+        "initial state; stage 2 the motor stall torque from dry sand; stage 3 the cohesion "
+        "energy density (CED) per moisture content. "
+        + _e(cal.attrs.get("stage_coupling", ""))
+        + "</p>"
+    )
+    if "point" in cal.coords:
+        runs_ = [v.item() for v in cal["run"].values] if "period_run" in cal else []
+        rows = []
+        for p in cal["point"].values:
+            row = [
+                _coord_text(p),
+                _pm(_f(cal, "period", point=p), _f(cal, "period_se", point=p)),
+                _f(cal, "report_period", point=p),
+                *[
+                    _pm(
+                        _f(cal, "period_run", point=p, run=r),
+                        _f(cal, "period_run_se", point=p, run=r),
+                    )
+                    for r in runs_
+                ],
+                _pm(_f(cal, "t_stall", point=p), _f(cal, "t_stall_se", point=p)),
+                _f(cal, "friction_coefficient", point=p),
+                _f(cal, "baseline_ref_rpm", point=p),
+            ]
+            rows.append(row)
+        mapping.add(
+            table(
+                [
+                    "point [kPa]",
+                    "period ± se [s]",
+                    "study's period [s]",
+                    *[f"period, run {r} baseline [s]" for r in runs_],
+                    "T_stall ± se [N m]",
+                    "friction c [N m s]",
+                    "no-sand target [rpm]",
+                ],
+                rows,
+                caption="Drive per pressure point (stages 1 and 2)",
+                digits=4,
+            )
+        )
+    if "ced" in cal:
+        rows = [
+            [
+                _coord_text(m),
+                _pm(_f(cal, "ced", moisture=m), _f(cal, "ced_se", moisture=m)),
+                _f(cal, "report_ced", moisture=m),
+            ]
+            for m in cal["moisture"].values
+        ]
+        mapping.add(
+            table(
+                ["moisture [%]", "CED ± se [J/m³]", "study's CED [J/m³]"],
+                rows,
+                caption="Cohesion energy density per moisture content (stage 3)",
+            )
+        )
+    mapping.add(
+        _mapping_table(cal, "period", best.get("period"), "pressure [kPa]"),
+        _mapping_table(cal, "t_stall", best.get("t_stall"), "pressure [kPa]"),
+        _mapping_table(cal, "ced", best.get("ced"), "moisture [%]"),
+    )
+    mapping.add(
+        '<p class="note">The study\'s values are printed for comparison, not as targets: '
+        "its model drove the paddle with a prescribed rotation (LIGGGHTS fix move), sandcal's "
+        "with a torque curve T_stall·(1 − ω/ω₀) in LAMMPS, so the numbers need not agree.</p>"
+    )
     mapping.add(*_figs(figures, "mappings"))
+
+    # --- model vs experiment
+    rms, mx = cal.attrs.get("rms_difference"), cal.attrs.get("max_abs_difference")
+    if rms is not None:
+        mve.add(
+            f"<p>Model − experiment over {_e(cal.attrs.get('n_points', '?'))} points: "
+            f"RMS <b>{fmt(float(rms))} rpm</b>, max |difference| <b>{fmt(float(mx))} rpm</b> "
+            f"(the study: RMS {fmt(float(cal.attrs.get('report_rms_difference', math.nan)))}"
+            f" rpm, max {fmt(float(cal.attrs.get('report_max_abs_difference', math.nan)))}"
+            " rpm).</p>"
+        )
+    mve.add(
+        '<p class="note">Experiment: baseline-corrected trendline rpm pooled over the runs, '
+        "± its standard error; model: simulated steady rpm at the calibrated parameters. "
+        "Laid out like the study's Tables 5–7.</p>"
+    )
+    if "experiment_rpm" in cal:
+        for m in cal["moisture"].values:
+            sel = cal.sel(moisture=m)
+            masses = [
+                k
+                for k in cal["mass"].values
+                if bool(sel["experiment_rpm"].sel(mass=k).notnull().any())
+            ]
+            if not masses:
+                continue
+            rows = []
+            for p in cal["point"].values:
+                s = sel.sel(point=p)
+                per = _f(cal, "period", point=p)
+                head = f"{fmt(float(p))} kPa (period {fmt(per)} s)"
+                rows.append(
+                    [head, "model [rpm]", *[_r1(_f(s, "model_rpm", mass=k)) for k in masses]]
+                )
+                rows.append(
+                    [
+                        "",
+                        "experiment [rpm]",
+                        *[
+                            _pm(_f(s, "experiment_rpm", mass=k), _f(s, "experiment_rpm_se", mass=k))
+                            for k in masses
+                        ],
+                    ]
+                )
+                rows.append(
+                    ["", "difference [rpm]", *[_f(s, "difference", mass=k) for k in masses]]
+                )
+            mve.add(
+                table(
+                    ["point", "", *[f"{fmt(float(k))} kg" for k in masses]],
+                    rows,
+                    caption=f"{fmt(float(m))} % moisture (CED {fmt(_f(cal, 'ced', moisture=m))}"
+                    " J/m³)",
+                )
+            )
     mve.add(*_figs(figures, "model-vs-experiment"))
+
+    # --- simulation runs
+    if "sim" in cal.dims:
+        n = cal.sizes["sim"]
+        status = [str(v) for v in cal["sim_status"].values] if "sim_status" in cal else []
+        n_failed = sum(s != "ok" for s in status)
+        runs.add(
+            f"<p>{n} simulations used: {_e(cal.attrs.get('n_simulations_new', '?'))} run by "
+            f"this calibration, {_e(cal.attrs.get('n_simulations_cached', '?'))} from the run "
+            f"cache; {n_failed} failed. Simulation wall time "
+            f"{fmt(float(cal.attrs.get('simulation_wall_s', math.nan)))} s; DEM noise "
+            f"{fmt(float(cal.attrs.get('dem_noise_rpm', math.nan)))} rpm (seed replicates), "
+            f"solver tolerance {fmt(float(cal.attrs.get('tolerance_rpm', math.nan)))} rpm.</p>"
+        )
+        cols = [
+            ("sim_stage", "stage"),
+            ("sim_mass", "mass [kg]"),
+            ("sim_ced", "CED [J/m³]"),
+            ("sim_period", "period [s]"),
+            ("sim_t_stall", "T_stall [N m]"),
+            ("sim_seed", "seed"),
+            ("sim_dt_scale", "dt ×"),
+            ("sim_rpm", "rpm"),
+            ("sim_rpm_se", "rpm se"),
+            ("sim_sand_torque", "sand torque [N m]"),
+            ("sim_steady", "steady"),
+            ("sim_status", "status"),
+            ("sim_cached", "cached"),
+            ("sim_reason", "reason"),
+            ("sim_key", "cache key"),
+        ]
+        cols = [(v, h) for v, h in cols if v in cal]
+        rows = []
+        for i in range(n):
+            row = [i]
+            for v, _ in cols:
+                x = cal[v].values[i]
+                if v == "sim_key":
+                    x = str(x)[:12]
+                elif v in ("sim_steady", "sim_cached"):
+                    x = bool(x)
+                elif isinstance(x, np.generic):
+                    x = x.item()
+                if v in ("sim_rpm", "sim_rpm_se") and isinstance(x, float):
+                    x = _r1(x)
+                if isinstance(x, str) and v != "sim_key" and not x:
+                    x = "–"
+                row.append(x)
+            if "sim_status" in cal and str(cal["sim_status"].values[i]) != "ok":
+                row = [Cell(fmt(c), "bad") if not isinstance(c, Cell) else c for c in row]
+            rows.append(row)
+        runs.add(table(["#", *[h for _, h in cols]], rows, digits=4))
     runs.add(*_figs(figures, "simulations"))
     return [mapping, mve, runs]
 
@@ -880,10 +1127,34 @@ def make_figures(
 
 def _calibration_figures(cal) -> dict[str, list]:
     out: dict[str, list] = {}
-    try:
-        from . import plot_calibration  # noqa: F401
-    except ImportError:
-        return out
+    from . import plot_calibration as pc
+
+    if "period" in cal:
+        _draw(
+            out,
+            "mappings",
+            "Drive period against pressure point, with the fitted mappings",
+            pc.plot_period,
+            cal,
+        )
+    if "ced" in cal:
+        _draw(
+            out,
+            "mappings",
+            "CED against moisture content, with the fitted mappings",
+            pc.plot_ced,
+            cal,
+        )
+    if "experiment_rpm" in cal:
+        for m in cal["moisture"].values:
+            _draw(
+                out,
+                "model-vs-experiment",
+                f"{fmt(float(m))} % moisture: model and experiment rpm against added mass",
+                pc.plot_model_vs_experiment,
+                cal,
+                m,
+            )
     return out
 
 

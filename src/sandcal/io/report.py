@@ -47,16 +47,16 @@ def sha256_file(path: str | os.PathLike, chunk: int = 1 << 20) -> str:
     return h.hexdigest()
 
 
-def open_stage(path: str | os.PathLike):
-    """Open one stage's netCDF file fully into memory (the file is not kept open)."""
-    import xarray as xr
+def _readers():
+    from .calibration import open_calibration
+    from .experiments import open_experiments
+    from .trendlines import open_trendlines
 
-    path = Path(path)
-    try:
-        with xr.open_dataset(path) as ds:
-            return ds.load()
-    except (OSError, ValueError) as exc:
-        raise InputError(f"cannot read this netCDF file: {exc}", file=path) from None
+    return {
+        "experiments": open_experiments,
+        "trendlines": open_trendlines,
+        "calibration": open_calibration,
+    }
 
 
 def read_stages(processed: str | os.PathLike) -> Stages:
@@ -71,10 +71,12 @@ def read_stages(processed: str | os.PathLike) -> Stages:
     if not processed.is_dir():
         raise InputError("processed folder does not exist", file=processed)
     stages = Stages()
+    readers = _readers()
     for attr, name in STAGE_FILES.items():
         path = processed / name
         if path.is_file():
-            setattr(stages, attr, open_stage(path))
+            # each stage's own reader checks the file against its schema
+            setattr(stages, attr, readers[attr](path))
             stages.sha256[name] = sha256_file(path)
     return stages
 
