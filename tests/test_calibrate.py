@@ -84,8 +84,12 @@ def test_model_table_is_the_simulations_and_fits_the_targets(result, targets):
     keys = set(result.sim_key.values)
     assert set(result.model_sim_key.values[fin]) <= keys
     # every model value is the steady rpm of the simulation it names
-    i = list(result.sim_key.values).index(str(result.model_sim_key.sel(moisture=0.0, mass=10.0, point=400.0).values))
-    assert float(result.sim_rpm[i]) == float(result.model_rpm.sel(moisture=0.0, mass=10.0, point=400.0))
+    i = list(result.sim_key.values).index(
+        str(result.model_sim_key.sel(moisture=0.0, mass=10.0, point=400.0).values)
+    )
+    assert float(result.sim_rpm[i]) == float(
+        result.model_rpm.sel(moisture=0.0, mass=10.0, point=400.0)
+    )
     # drift between simulated and final parameters stays within the tolerance
     assert np.nanmax(result.model_drift.values) <= result.attrs["tolerance_rpm"] + 1e-9
 
@@ -98,8 +102,13 @@ def test_mappings_and_per_run_periods(result):
     assert np.isfinite(aic.sel(period_model="linear"))
     lin = result.period_fit_coef.sel(period_model="linear")
     p = result.point.values
-    chi2 = np.sum(((lin.sel(coef="a").values + lin.sel(coef="b").values * p - result.period.values)
-                   / result.period_se.values) ** 2)
+    chi2 = np.sum(
+        (
+            (lin.sel(coef="a").values + lin.sel(coef="b").values * p - result.period.values)
+            / result.period_se.values
+        )
+        ** 2
+    )
     assert float(aic.sel(period_model="linear")) == pytest.approx(chi2 + 4, rel=1e-6)
     assert result.period_run.dims == ("point", "run")
     assert np.all(np.isfinite(result.period_run.values))
@@ -117,6 +126,7 @@ def test_every_variable_has_units_and_long_name(result):
         assert "long_name" in var.attrs, name
 
 
+@pytest.mark.slow
 def test_rerun_hits_the_cache(tmp_path, targets):
     cache = tmp_path / "runs"
     first = calibrate(targets, SIM, cache=cache)
@@ -130,6 +140,7 @@ def test_rerun_hits_the_cache(tmp_path, targets):
     np.testing.assert_allclose(again.ced.values, first.ced.values)
 
 
+@pytest.mark.slow
 def test_kill_mid_run_then_resume_repeats_no_finished_run(tmp_path, targets):
     cache = tmp_path / "runs"
     killer = Counting(SIM, interrupt_after=7)
@@ -195,8 +206,12 @@ def test_thread_workers_give_the_same_answer(targets, result):
 @pytest.mark.slow
 def test_dask_local_cluster(targets, result):
     distributed = pytest.importorskip("distributed")
-    with distributed.LocalCluster(n_workers=1, threads_per_worker=2, processes=False,
-                                  dashboard_address=None) as cluster, distributed.Client(cluster) as client:
+    with (
+        distributed.LocalCluster(
+            n_workers=1, threads_per_worker=2, processes=False, dashboard_address=None
+        ) as cluster,
+        distributed.Client(cluster) as client,
+    ):
         res = calibrate(targets, SIM, client=client)
     np.testing.assert_allclose(res.t_stall.values, result.t_stall.values)
     np.testing.assert_allclose(res.ced.values, result.ced.values)
@@ -212,8 +227,9 @@ def test_dry_run_plans_without_running(tmp_path, targets):
 
 
 def test_selection_is_configurable(targets):
-    res = calibrate(targets, SIM, moistures=[0.0, 2.0], masses=[0.0, 10.0, 12.5],
-                    settings=Settings(max_runs=40))
+    res = calibrate(
+        targets, SIM, moistures=[0.0, 2.0], masses=[0.0, 10.0, 12.5], settings=Settings(max_runs=40)
+    )
     assert list(res.moisture.values) == [0.0, 2.0]
     assert res.attrs["n_points"] == 2 * 3 * 3
 
@@ -231,8 +247,14 @@ def test_cache_key_covers_every_input():
     ident = SIM.identity()
     base = SimParams(10.0, 0.0, 0.2, 8.0, 1, 1.0)
     keys = {run_key(base, ident)}
-    for change in (dict(mass=11.0), dict(ced=1.0), dict(period=0.21), dict(t_stall=8.1),
-                   dict(seed=2), dict(dt_scale=0.5)):
+    for change in (
+        dict(mass=11.0),
+        dict(ced=1.0),
+        dict(period=0.21),
+        dict(t_stall=8.1),
+        dict(seed=2),
+        dict(dt_scale=0.5),
+    ):
         keys.add(run_key(SimParams(**{**base.as_dict(), **change}), ident))
     keys.add(run_key(base, {**ident, "noise_rpm": 1.0}))
     assert len(keys) == 8

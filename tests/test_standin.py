@@ -27,7 +27,9 @@ def test_torque_balance_and_reported_sand_torque_are_consistent():
     assert r.sand_torque == pytest.approx(r.motor_torque - r.friction_torque)
     # the noise-free speed solves T_m - c w = T_s(w)
     wt = sim.steady_omega(p)
-    assert 8.0 * (1 - wt / w0) - sim.friction * wt == pytest.approx(sim.sand_torque(10.0, 3000.0, wt))
+    assert 8.0 * (1 - wt / w0) - sim.friction * wt == pytest.approx(
+        sim.sand_torque(10.0, 3000.0, wt)
+    )
 
 
 def test_monotone_in_every_input():

@@ -224,7 +224,9 @@ def select_targets(
             )
     if not out:
         raise InputError("no valid calibration targets in the selection")
-    return Problem(pts, sorted(kept), {m: kept[m] for m in sorted(kept)}, out, base, base_se, base_run)
+    return Problem(
+        pts, sorted(kept), {m: kept[m] for m in sorted(kept)}, out, base, base_se, base_run
+    )
 
 
 # --------------------------------------------------------------------------
@@ -325,7 +327,11 @@ class Runner:
             return out
         n_allowed = max(0, self.budget_left())
         if len(todo) > n_allowed:
-            log.warning("run budget reached: %d of %d planned runs skipped", len(todo) - n_allowed, len(todo))
+            log.warning(
+                "run budget reached: %d of %d planned runs skipped",
+                len(todo) - n_allowed,
+                len(todo),
+            )
             todo = todo[:n_allowed]
         bar = progress(total=len(todo), desc=desc, unit="run")
         t0 = time.perf_counter()
@@ -346,8 +352,15 @@ class Runner:
             self.records[key].tags |= rec.tags
             return [self.records[key]]
         res = self.cache.get(key)
-        new = Record(key, params, res if res else SimResult("pending"), res is not None,
-                     rec.stage, set(rec.tags), retry_of=rec.key)
+        new = Record(
+            key,
+            params,
+            res if res else SimResult("pending"),
+            res is not None,
+            rec.stage,
+            set(rec.tags),
+            retry_of=rec.key,
+        )
         if res is None:
             todo.append(new)
             return []
@@ -364,8 +377,15 @@ class Runner:
             log.warning("run failed (%s): %s", res.reason or res.status, rec.params)
             if rec.params.dt_scale > 0.5 and not rec.retry_of:
                 params = replace(rec.params, dt_scale=rec.params.dt_scale * 0.5)
-                retry = Record(self.key(params), params, SimResult("pending"), False,
-                               rec.stage, set(rec.tags), retry_of=rec.key)
+                retry = Record(
+                    self.key(params),
+                    params,
+                    SimResult("pending"),
+                    False,
+                    rec.stage,
+                    set(rec.tags),
+                    retry_of=rec.key,
+                )
                 bar.total += 1
                 bar.refresh()
                 return retry
@@ -593,12 +613,22 @@ class Theta:
     ced: dict
 
     def params(self, tgt_moisture, mass, point, seed):
-        return make_params(mass, self.ced.get(tgt_moisture, 0.0), self.period[point],
-                           self.t_stall[point], seed)
+        return make_params(
+            mass, self.ced.get(tgt_moisture, 0.0), self.period[point], self.t_stall[point], seed
+        )
 
 
-def _solve(problem: Problem, S: Surrogate | None, y: dict, ybase: dict, sig: dict,
-           settings: Settings, theta0: Theta | None, wet_open: set, local: bool = False) -> Theta:
+def _solve(
+    problem: Problem,
+    S: Surrogate | None,
+    y: dict,
+    ybase: dict,
+    sig: dict,
+    settings: Settings,
+    theta0: Theta | None,
+    wet_open: set,
+    local: bool = False,
+) -> Theta:
     """Solve stages 1+2 (jointly) and 3 on the surrogate.
 
     *y* maps ``(moisture, mass, point)`` to target rpm, *ybase* point to the
@@ -622,9 +652,7 @@ def _solve(problem: Problem, S: Surrogate | None, y: dict, ybase: dict, sig: dic
         def obj(x, p=p, c=c, keys=keys):
             t = math.exp(x)
             per = period_for(ybase[p], t, c)
-            return sum(
-                ((S.rpm(0.0, k[1], 0.0, per, t, p) - y[k]) / sig[k]) ** 2 for k in keys
-            )
+            return sum(((S.rpm(0.0, k[1], 0.0, per, t, p) - y[k]) / sig[k]) ** 2 for k in keys)
 
         if local and theta0 is not None:
             x0 = math.log(theta0.t_stall[p])
@@ -691,8 +719,11 @@ def _friction(records: list[Record], problem: Problem) -> dict:
 def _noise(records: list[Record], settings: Settings) -> float:
     """DEM noise of one run's rpm [1/min]: the larger of the runs' own standard
     errors and the seed-replicate scatter."""
-    se = [r.result.rpm_se for r in records if r.ok and r.params.mass > 0 and r.result.rpm > 0
-          and math.isfinite(r.result.rpm_se)]
+    se = [
+        r.result.rpm_se
+        for r in records
+        if r.ok and r.params.mass > 0 and r.result.rpm > 0 and math.isfinite(r.result.rpm_se)
+    ]
     reps = []
     by_key = {r.key: r for r in records}
     for r in records:
@@ -725,14 +756,20 @@ class _State:
         self.S = Surrogate(recs, fr, self.settings.t_stall_guess) if recs else None
         self.sigma = _noise(recs, self.settings)
         y, ybase, sig = self.weights()
-        self.theta = _solve(self.problem, self.S, y, ybase, sig, self.settings, self.theta,
-                            self.wet_open)
+        self.theta = _solve(
+            self.problem, self.S, y, ybase, sig, self.settings, self.theta, self.wet_open
+        )
 
     def weights(self):
-        y = {(t.moisture, t.mass, t.point): t.rpm for t in self.problem.targets
-             if t.moisture == 0.0 or t.moisture in self.wet_open}
-        sig = {(t.moisture, t.mass, t.point): math.hypot(t.se, self.sigma)
-               for t in self.problem.targets}
+        y = {
+            (t.moisture, t.mass, t.point): t.rpm
+            for t in self.problem.targets
+            if t.moisture == 0.0 or t.moisture in self.wet_open
+        }
+        sig = {
+            (t.moisture, t.mass, t.point): math.hypot(t.se, self.sigma)
+            for t in self.problem.targets
+        }
         return y, dict(self.problem.base), sig
 
     def predict(self, key, params: SimParams) -> float:
@@ -811,8 +848,12 @@ def _plan_phases(problem: Problem):
     mid = pts[len(pts) // 2]
     dry_m = [m for m in problem.masses[0.0] if m > 0]
     dry = [(0.0, m, p) for m in dry_m for p in pts]
-    nosand = [(mo, 0.0, p) for mo in problem.moistures for p in pts
-              if any(t.moisture == mo and t.mass == 0 for t in problem.targets)]
+    nosand = [
+        (mo, 0.0, p)
+        for mo in problem.moistures
+        for p in pts
+        if any(t.moisture == mo and t.mass == 0 for t in problem.targets)
+    ]
     phases = []
     if dry_m:
         phases.append(("stage 2 explore", [(0.0, dry_m[len(dry_m) // 2], mid)], True, None))
@@ -877,21 +918,30 @@ def calibrate(
         st.active |= set(keys)
         if wet is not None:
             st.wet_open.add(wet)
-        st.converge(name, only_missing=explore is True,
-                    max_rounds=explore if explore is not True and explore else None)
+        st.converge(
+            name,
+            only_missing=explore is True,
+            max_rounds=explore if explore is not True and explore else None,
+        )
         if i == 0 and settings.replicates > 0:
             _replicates(st)
     st.converge("final check")
     st.refresh()
-    log.info("calibration used %d new simulations (%d from the cache)",
-             runner.n_new, sum(r.cached for r in runner.records.values()))
+    log.info(
+        "calibration used %d new simulations (%d from the cache)",
+        runner.n_new,
+        sum(r.cached for r in runner.records.values()),
+    )
     return assemble(st, time.perf_counter() - t0, targets)
 
 
 def _replicates(st: _State):
     """Seed replicates of the fastest non-stalled explore runs (DEM noise)."""
-    base = [r for r in st.records() if r.ok and r.params.mass > 0 and r.result.rpm > 0
-            and not r.replicate_of and not r.retry_of]
+    base = [
+        r
+        for r in st.records()
+        if r.ok and r.params.mass > 0 and r.result.rpm > 0 and not r.replicate_of and not r.retry_of
+    ]
     base.sort(key=lambda r: -r.result.rpm)
     for i, src in enumerate(base[: st.settings.replicates]):
         p = replace(src.params, seed=src.params.seed + 1 + i)
@@ -922,16 +972,20 @@ def _uncertainty(st: _State):
         yp, ym = dict(y), dict(y)
         yp[key] += h
         ym[key] -= h
-        d = (vec(_solve(st.problem, st.S, yp, ybase, sig, st.settings, theta, st.wet_open, True))
-             - vec(_solve(st.problem, st.S, ym, ybase, sig, st.settings, theta, st.wet_open, True))) / (2 * h)
+        d = (
+            vec(_solve(st.problem, st.S, yp, ybase, sig, st.settings, theta, st.wet_open, True))
+            - vec(_solve(st.problem, st.S, ym, ybase, sig, st.settings, theta, st.wet_open, True))
+        ) / (2 * h)
         var += (d * sig[key]) ** 2
     for p in st.problem.points:
         h = 0.25 * max(st.problem.base_se[p], 1e-3)
         bp, bm = dict(ybase), dict(ybase)
         bp[p] += h
         bm[p] -= h
-        d = (vec(_solve(st.problem, st.S, y, bp, sig, st.settings, theta, st.wet_open, True))
-             - vec(_solve(st.problem, st.S, y, bm, sig, st.settings, theta, st.wet_open, True))) / (2 * h)
+        d = (
+            vec(_solve(st.problem, st.S, y, bp, sig, st.settings, theta, st.wet_open, True))
+            - vec(_solve(st.problem, st.S, y, bm, sig, st.settings, theta, st.wet_open, True))
+        ) / (2 * h)
         var += (d * st.problem.base_se[p]) ** 2
     se = np.sqrt(var)
     # chi^2 per stage on the surrogate at the solution
@@ -954,8 +1008,24 @@ def _uncertainty(st: _State):
 def _chi2(st, theta, keys, y, sig, n_par):
     if not keys:
         return 1.0
-    r = [((st.S.rpm(k[0], k[1], theta.ced.get(k[0], 0.0), theta.period[k[2]], theta.t_stall[k[2]],
-                    k[2]) - y[k]) / sig[k]) ** 2 for k in keys]
+    r = [
+        (
+            (
+                st.S.rpm(
+                    k[0],
+                    k[1],
+                    theta.ced.get(k[0], 0.0),
+                    theta.period[k[2]],
+                    theta.t_stall[k[2]],
+                    k[2],
+                )
+                - y[k]
+            )
+            / sig[k]
+        )
+        ** 2
+        for k in keys
+    ]
     dof = max(len(keys) - n_par, 1)
     return float(sum(r) / dof)
 
@@ -1034,8 +1104,11 @@ def assemble(st: _State, wall_s: float, targets):
     drift = np.full(shape, np.nan)
     used = np.full(shape, "", dtype=object)
     for t in pr.targets:
-        i, j, k = (int(np.where(moist == t.moisture)[0][0]), int(np.where(masses == t.mass)[0][0]),
-                   int(np.where(pts == t.point)[0][0]))
+        i, j, k = (
+            int(np.where(moist == t.moisture)[0][0]),
+            int(np.where(masses == t.mass)[0][0]),
+            int(np.where(pts == t.point)[0][0]),
+        )
         exp_rpm[i, j, k] = t.rpm
         exp_se[i, j, k] = t.se
         key = (t.moisture, t.mass, t.point)
@@ -1068,84 +1141,193 @@ def assemble(st: _State, wall_s: float, targets):
             per_run_se[k, j] = math.hypot(d_wb * bs, d_t * ts)
 
     # --- simulations
-    recs = sorted(st.runner.records.values(), key=lambda r: (r.stage, r.params.mass, r.params.ced,
-                                                           r.params.period, r.params.seed))
+    recs = sorted(
+        st.runner.records.values(),
+        key=lambda r: (r.stage, r.params.mass, r.params.ced, r.params.period, r.params.seed),
+    )
     sim_vars = {
-        "sim_key": _var(("sim",), np.array([r.key for r in recs], dtype=object), "",
-                        "cache key (sha256 of inputs and simulator identity)"),
+        "sim_key": _var(
+            ("sim",),
+            np.array([r.key for r in recs], dtype=object),
+            "",
+            "cache key (sha256 of inputs and simulator identity)",
+        ),
         "sim_mass": _var(("sim",), np.array([r.params.mass for r in recs]), "kg", "added mass"),
-        "sim_ced": _var(("sim",), np.array([r.params.ced for r in recs]), "J/m^3", "cohesion energy density"),
-        "sim_period": _var(("sim",), np.array([r.params.period for r in recs]), "s", "drive period"),
-        "sim_t_stall": _var(("sim",), np.array([r.params.t_stall for r in recs]), "N m", "stall torque"),
+        "sim_ced": _var(
+            ("sim",), np.array([r.params.ced for r in recs]), "J/m^3", "cohesion energy density"
+        ),
+        "sim_period": _var(
+            ("sim",), np.array([r.params.period for r in recs]), "s", "drive period"
+        ),
+        "sim_t_stall": _var(
+            ("sim",), np.array([r.params.t_stall for r in recs]), "N m", "stall torque"
+        ),
         "sim_seed": _var(("sim",), np.array([r.params.seed for r in recs]), "1", "bed seed"),
-        "sim_dt_scale": _var(("sim",), np.array([r.params.dt_scale for r in recs]), "1", "time-step multiplier"),
-        "sim_rpm": _var(("sim",), np.array([r.result.rpm for r in recs], float), "1/min", "steady rpm"),
-        "sim_rpm_se": _var(("sim",), np.array([r.result.rpm_se for r in recs], float), "1/min",
-                           "standard error of the steady rpm"),
-        "sim_sand_torque": _var(("sim",), np.array([r.result.sand_torque for r in recs], float), "N m",
-                                "mean resistance torque of the sand on the impeller"),
-        "sim_steady": _var(("sim",), np.array([int(bool(r.result.steady)) for r in recs]), "1",
-                           "1 where a steady state was reached"),
-        "sim_status": _var(("sim",), np.array([r.result.status for r in recs], dtype=object), "",
-                           "ok or failed"),
-        "sim_reason": _var(("sim",), np.array([r.result.reason or "" for r in recs], dtype=object), "",
-                           "why the run failed"),
-        "sim_stage": _var(("sim",), np.array([r.stage for r in recs], dtype=object), "",
-                          "calibration phase that requested the run"),
-        "sim_cached": _var(("sim",), np.array([int(r.cached) for r in recs]), "1",
-                           "1 where the result came from the run cache"),
-        "sim_retry_of": _var(("sim",), np.array([r.retry_of for r in recs], dtype=object), "",
-                             "key of the failed run this one retries"),
+        "sim_dt_scale": _var(
+            ("sim",), np.array([r.params.dt_scale for r in recs]), "1", "time-step multiplier"
+        ),
+        "sim_rpm": _var(
+            ("sim",), np.array([r.result.rpm for r in recs], float), "1/min", "steady rpm"
+        ),
+        "sim_rpm_se": _var(
+            ("sim",),
+            np.array([r.result.rpm_se for r in recs], float),
+            "1/min",
+            "standard error of the steady rpm",
+        ),
+        "sim_sand_torque": _var(
+            ("sim",),
+            np.array([r.result.sand_torque for r in recs], float),
+            "N m",
+            "mean resistance torque of the sand on the impeller",
+        ),
+        "sim_steady": _var(
+            ("sim",),
+            np.array([int(bool(r.result.steady)) for r in recs]),
+            "1",
+            "1 where a steady state was reached",
+        ),
+        "sim_status": _var(
+            ("sim",), np.array([r.result.status for r in recs], dtype=object), "", "ok or failed"
+        ),
+        "sim_reason": _var(
+            ("sim",),
+            np.array([r.result.reason or "" for r in recs], dtype=object),
+            "",
+            "why the run failed",
+        ),
+        "sim_stage": _var(
+            ("sim",),
+            np.array([r.stage for r in recs], dtype=object),
+            "",
+            "calibration phase that requested the run",
+        ),
+        "sim_cached": _var(
+            ("sim",),
+            np.array([int(r.cached) for r in recs]),
+            "1",
+            "1 where the result came from the run cache",
+        ),
+        "sim_retry_of": _var(
+            ("sim",),
+            np.array([r.retry_of for r in recs], dtype=object),
+            "",
+            "key of the failed run this one retries",
+        ),
     }
     fits = {}
     for name, x, yv, ys, models in (
-        ("period", pts, [theta.period[p] for p in pts], [se[("period", p)] for p in pts],
-         ("linear", "reciprocal", "exponential")),
-        ("t_stall", pts, [theta.t_stall[p] for p in pts], [se[("t_stall", p)] for p in pts],
-         ("linear",)),
-        ("ced", moist[moist > 0], [theta.ced[m] for m in moist if m > 0],
-         [se[("ced", m)] for m in moist if m > 0], ("proportional", "linear")),
+        (
+            "period",
+            pts,
+            [theta.period[p] for p in pts],
+            [se[("period", p)] for p in pts],
+            ("linear", "reciprocal", "exponential"),
+        ),
+        (
+            "t_stall",
+            pts,
+            [theta.t_stall[p] for p in pts],
+            [se[("t_stall", p)] for p in pts],
+            ("linear",),
+        ),
+        (
+            "ced",
+            moist[moist > 0],
+            [theta.ced[m] for m in moist if m > 0],
+            [se[("ced", m)] for m in moist if m > 0],
+            ("proportional", "linear"),
+        ),
     ):
         fits[name] = (fit_mapping(x, yv, ys, models), models)
 
     data = {
-        "period": _var(("point",), np.array([theta.period[p] for p in pts]), "s",
-                       "drive period of rotation (pooled baseline)"),
-        "period_se": _var(("point",), np.array([se[("period", p)] for p in pts]), "s",
-                          "standard error of period"),
-        "t_stall": _var(("point",), np.array([theta.t_stall[p] for p in pts]), "N m", "motor stall torque"),
-        "t_stall_se": _var(("point",), np.array([se[("t_stall", p)] for p in pts]), "N m",
-                           "standard error of t_stall"),
-        "friction_coefficient": _var(("point",), c_pt, "N m s",
-                                     "bearing friction coefficient c (friction torque c*omega)"),
-        "ced": _var(("moisture",), np.array([theta.ced[m] for m in moist]), "J/m^3",
-                    "cohesion energy density (SJKR)"),
-        "ced_se": _var(("moisture",), np.array([se[("ced", m)] for m in moist]), "J/m^3",
-                       "standard error of ced"),
-        "period_run": _var(("point", "run"), per_run, "s", "drive period from each run's own baseline"),
+        "period": _var(
+            ("point",),
+            np.array([theta.period[p] for p in pts]),
+            "s",
+            "drive period of rotation (pooled baseline)",
+        ),
+        "period_se": _var(
+            ("point",), np.array([se[("period", p)] for p in pts]), "s", "standard error of period"
+        ),
+        "t_stall": _var(
+            ("point",), np.array([theta.t_stall[p] for p in pts]), "N m", "motor stall torque"
+        ),
+        "t_stall_se": _var(
+            ("point",),
+            np.array([se[("t_stall", p)] for p in pts]),
+            "N m",
+            "standard error of t_stall",
+        ),
+        "friction_coefficient": _var(
+            ("point",), c_pt, "N m s", "bearing friction coefficient c (friction torque c*omega)"
+        ),
+        "ced": _var(
+            ("moisture",),
+            np.array([theta.ced[m] for m in moist]),
+            "J/m^3",
+            "cohesion energy density (SJKR)",
+        ),
+        "ced_se": _var(
+            ("moisture",),
+            np.array([se[("ced", m)] for m in moist]),
+            "J/m^3",
+            "standard error of ced",
+        ),
+        "period_run": _var(
+            ("point", "run"), per_run, "s", "drive period from each run's own baseline"
+        ),
         "period_run_se": _var(("point", "run"), per_run_se, "s", "standard error of period_run"),
-        "period_run_spread": _var(("point",), np.nanstd(per_run, axis=1, ddof=1)
-                                  if len(runs) > 1 else np.full(pts.size, np.nan), "s",
-                                  "standard deviation of period_run over runs"),
-        "baseline_ref_rpm": _var(("point",), np.array([pr.base[p] for p in pts]), "1/min",
-                                 "pooled no-sand target rpm"),
-        "experiment_rpm": _var(("moisture", "mass", "point"), exp_rpm, "1/min",
-                               "baseline-corrected experimental rpm (trendline, pooled over runs)"),
-        "experiment_rpm_se": _var(("moisture", "mass", "point"), exp_se, "1/min",
-                                  "standard error of experiment_rpm"),
-        "model_rpm": _var(("moisture", "mass", "point"), mod_rpm, "1/min",
-                          "simulated steady rpm at the calibrated parameters"),
-        "model_rpm_se": _var(("moisture", "mass", "point"), mod_se, "1/min",
-                             "standard error of model_rpm"),
+        "period_run_spread": _var(
+            ("point",),
+            np.nanstd(per_run, axis=1, ddof=1) if len(runs) > 1 else np.full(pts.size, np.nan),
+            "s",
+            "standard deviation of period_run over runs",
+        ),
+        "baseline_ref_rpm": _var(
+            ("point",), np.array([pr.base[p] for p in pts]), "1/min", "pooled no-sand target rpm"
+        ),
+        "experiment_rpm": _var(
+            ("moisture", "mass", "point"),
+            exp_rpm,
+            "1/min",
+            "baseline-corrected experimental rpm (trendline, pooled over runs)",
+        ),
+        "experiment_rpm_se": _var(
+            ("moisture", "mass", "point"), exp_se, "1/min", "standard error of experiment_rpm"
+        ),
+        "model_rpm": _var(
+            ("moisture", "mass", "point"),
+            mod_rpm,
+            "1/min",
+            "simulated steady rpm at the calibrated parameters",
+        ),
+        "model_rpm_se": _var(
+            ("moisture", "mass", "point"), mod_se, "1/min", "standard error of model_rpm"
+        ),
         "difference": _var(("moisture", "mass", "point"), diff, "1/min", "model minus experiment"),
-        "model_drift": _var(("moisture", "mass", "point"), drift, "1/min",
-                            "surrogate-estimated change of model_rpm from the simulated to the final parameters"),
-        "model_sim_key": _var(("moisture", "mass", "point"), used, "",
-                              "cache key of the simulation behind model_rpm"),
-        "report_period": _var(("point",), np.array([REPORT["period"].get(float(p), np.nan) for p in pts]),
-                              "s", "period of rotation used in the report (fix move, LIGGGHTS)"),
-        "report_ced": _var(("moisture",), np.array([REPORT["ced"].get(float(m), np.nan) for m in moist]),
-                           "J/m^3", "CED used in the report"),
+        "model_drift": _var(
+            ("moisture", "mass", "point"),
+            drift,
+            "1/min",
+            "surrogate-estimated change of model_rpm from the simulated to the final parameters",
+        ),
+        "model_sim_key": _var(
+            ("moisture", "mass", "point"), used, "", "cache key of the simulation behind model_rpm"
+        ),
+        "report_period": _var(
+            ("point",),
+            np.array([REPORT["period"].get(float(p), np.nan) for p in pts]),
+            "s",
+            "period of rotation used in the report (fix move, LIGGGHTS)",
+        ),
+        "report_ced": _var(
+            ("moisture",),
+            np.array([REPORT["ced"].get(float(m), np.nan) for m in moist]),
+            "J/m^3",
+            "CED used in the report",
+        ),
         **sim_vars,
     }
     coef = ["a", "b", "c"]
@@ -1159,25 +1341,43 @@ def assemble(st: _State, wall_s: float, targets):
                 continue
             vals, errs, _, a = r
             off = 1 if mname == "proportional" else 0
-            cf[i, off:off + len(vals)] = vals
-            cs[i, off:off + len(vals)] = errs
+            cf[i, off : off + len(vals)] = vals
+            cs[i, off : off + len(vals)] = errs
             aic[i] = a
         dim = f"{name}_model"
-        data[f"{name}_fit_coef"] = _var((dim, "coef"), cf, "", f"coefficients of the {name} mapping")
-        data[f"{name}_fit_coef_se"] = _var((dim, "coef"), cs, "", f"standard errors of {name}_fit_coef")
+        data[f"{name}_fit_coef"] = _var(
+            (dim, "coef"), cf, "", f"coefficients of the {name} mapping"
+        )
+        data[f"{name}_fit_coef_se"] = _var(
+            (dim, "coef"), cs, "", f"standard errors of {name}_fit_coef"
+        )
         data[f"{name}_fit_aic"] = _var((dim,), aic, "1", f"AIC (chi2 + 2k) of the {name} mapping")
-        data[f"{name}_fit_formula"] = _var((dim,), np.array([MAPPINGS[m][0] for m in models], dtype=object),
-                                           "", "formula (x: pressure [kPa] or moisture [percent])")
+        data[f"{name}_fit_formula"] = _var(
+            (dim,),
+            np.array([MAPPINGS[m][0] for m in models], dtype=object),
+            "",
+            "formula (x: pressure [kPa] or moisture [percent])",
+        )
     failed = [
-        {"key": r.key, "params": r.params.as_dict(), "reason": r.result.reason,
-         "retried": any(o.retry_of == r.key for o in recs)}
-        for r in recs if not r.ok
+        {
+            "key": r.key,
+            "params": r.params.as_dict(),
+            "reason": r.result.reason,
+            "retried": any(o.retry_of == r.key for o in recs),
+        }
+        for r in recs
+        if not r.ok
     ]
     coords = {
         "point": _var(("point",), pts, "kPa", "calibration pressure point"),
         "moisture": _var(("moisture",), moist, "percent", "moisture content, wet basis"),
         "mass": _var(("mass",), masses, "kg", "added mass of sand in the drum"),
-        "run": _var(("run",), np.array(runs, dtype=int), "1", "run (repeat of the whole experiment, one day)"),
+        "run": _var(
+            ("run",),
+            np.array(runs, dtype=int),
+            "1",
+            "run (repeat of the whole experiment, one day)",
+        ),
         "sim": _var(("sim",), np.arange(len(recs)), "1", "simulation index"),
         "coef": ("coef", coef),
     }
@@ -1185,41 +1385,51 @@ def assemble(st: _State, wall_s: float, targets):
         coords[f"{name}_model"] = (f"{name}_model", list(models))
     ds = xr.Dataset(data, coords=coords)
     best = {}
-    for name, (res, models) in fits.items():
+    for name, (res, _models) in fits.items():
         cands = [(r[3], m) for m, r in res.items() if r is not None]
         best[name] = min(cands)[1] if cands else ""
-    ds.attrs.update({
-        "title": "sandcal calibration",
-        "rms_difference": rms,
-        "max_abs_difference": mx,
-        "n_points": int(fin.sum()),
-        "n_simulations_new": int(st.runner.n_new),
-        "n_simulations_cached": int(sum(r.cached for r in recs)),
-        "n_simulations_used": len(recs),
-        "n_failed": len(failed),
-        "failed_runs": json.dumps(failed),
-        "dem_noise_rpm": float(st.sigma),
-        "tolerance_rpm": float(st.settings.tol_sigma * st.sigma),
-        "chi2_reduced": json.dumps({str(k): v for k, v in chi.items()}),
-        "best_mapping": json.dumps(best),
-        "simulation_wall_s": float(st.runner.wall_s),
-        "calibration_wall_s": float(wall_s),
-        "simulator_identity": json.dumps(st.runner.identity, default=str),
-        "stage_coupling": "stages 1 and 2 solved jointly: period eliminated analytically "
-                          "for each trial T_stall; bearing friction refreshed by fixed-point "
-                          "iteration from the no-sand runs",
-        "report_rms_difference": REPORT["rms"],
-        "report_max_abs_difference": REPORT["max"],
-        "settings": json.dumps(st.settings.__dict__),
-    })
+    ds.attrs.update(
+        {
+            "title": "sandcal calibration",
+            "rms_difference": rms,
+            "max_abs_difference": mx,
+            "n_points": int(fin.sum()),
+            "n_simulations_new": int(st.runner.n_new),
+            "n_simulations_cached": int(sum(r.cached for r in recs)),
+            "n_simulations_used": len(recs),
+            "n_failed": len(failed),
+            "failed_runs": json.dumps(failed),
+            "dem_noise_rpm": float(st.sigma),
+            "tolerance_rpm": float(st.settings.tol_sigma * st.sigma),
+            "chi2_reduced": json.dumps({str(k): v for k, v in chi.items()}),
+            "best_mapping": json.dumps(best),
+            "simulation_wall_s": float(st.runner.wall_s),
+            "calibration_wall_s": float(wall_s),
+            "simulator_identity": json.dumps(st.runner.identity, default=str),
+            "stage_coupling": "stages 1 and 2 solved jointly: period eliminated analytically "
+            "for each trial T_stall; bearing friction refreshed by fixed-point "
+            "iteration from the no-sand runs",
+            "report_rms_difference": REPORT["rms"],
+            "report_max_abs_difference": REPORT["max"],
+            "settings": json.dumps(st.settings.__dict__),
+        }
+    )
     return ds
 
 
 # --------------------------------------------------------------------------
 # dry run
 # --------------------------------------------------------------------------
-def plan(targets, sim, *, points=None, moistures=None, masses=None, cache=None,
-         settings: Settings | None = None):
+def plan(
+    targets,
+    sim,
+    *,
+    points=None,
+    moistures=None,
+    masses=None,
+    cache=None,
+    settings: Settings | None = None,
+):
     """The simulations a calibration would start with, and an estimate of the rest.
 
     Returns a list of dicts (phase, params, cached, cost_s) for the first
@@ -1237,12 +1447,20 @@ def plan(targets, sim, *, points=None, moistures=None, masses=None, cache=None,
     for name, keys, _explore, _wet in _plan_phases(problem):
         for key in keys:
             ced = 0.0 if key[0] == 0 else 5000.0
-            prm = make_params(key[1], ced, theta.period[key[2]], theta.t_stall[key[2]], settings.seed)
+            prm = make_params(
+                key[1], ced, theta.period[key[2]], theta.t_stall[key[2]], settings.seed
+            )
             exact = name.startswith("stage 2 explore")
-            rows.append({
-                "phase": name, "moisture": key[0], "mass": key[1], "point": key[2],
-                "params": prm, "exact": exact,
-                "cached": exact and run_key(prm, ident) in cache,
-                "cost_s": float(sim.estimate_cost(prm)),
-            })
+            rows.append(
+                {
+                    "phase": name,
+                    "moisture": key[0],
+                    "mass": key[1],
+                    "point": key[2],
+                    "params": prm,
+                    "exact": exact,
+                    "cached": exact and run_key(prm, ident) in cache,
+                    "cost_s": float(sim.estimate_cost(prm)),
+                }
+            )
     return rows

@@ -41,8 +41,15 @@ def plot_period(ds, ax=None):
     report's values and the fitted mappings."""
     ax = _ax(ax)
     p = ds["point"].values
-    ax.errorbar(p, ds["period"], yerr=ds["period_se"], fmt="o", color="k", capsize=3,
-                label="sandcal (pooled baseline)")
+    ax.errorbar(
+        p,
+        ds["period"],
+        yerr=ds["period_se"],
+        fmt="o",
+        color="k",
+        capsize=3,
+        label="sandcal (pooled baseline)",
+    )
     if "period_run" in ds:
         for r in ds["run"].values:
             ax.plot(p, ds["period_run"].sel(run=r), "x", label=f"run {int(r)} baseline")
@@ -80,10 +87,23 @@ def plot_model_vs_experiment(ds, moisture, ax=None):
         ok = np.isfinite(s["experiment_rpm"].values)
         mass = ds["mass"].values[ok]
         color = f"C{i}"
-        ax.errorbar(mass, s["experiment_rpm"].values[ok], yerr=s["experiment_rpm_se"].values[ok],
-                    fmt="o", color=color, capsize=3, label=f"experiment {p:g} kPa")
-        ax.plot(mass, s["model_rpm"].values[ok], "--s", color=color, mfc="none",
-                label=f"model {p:g} kPa")
+        ax.errorbar(
+            mass,
+            s["experiment_rpm"].values[ok],
+            yerr=s["experiment_rpm_se"].values[ok],
+            fmt="o",
+            color=color,
+            capsize=3,
+            label=f"experiment {p:g} kPa",
+        )
+        ax.plot(
+            mass,
+            s["model_rpm"].values[ok],
+            "--s",
+            color=color,
+            mfc="none",
+            label=f"model {p:g} kPa",
+        )
     ax.set_title(f"{float(moisture):g} % moisture")
     ax.set_xlabel(_label(ds["mass"]))
     ax.set_ylabel(f"steady shaft speed [{ds['model_rpm'].attrs.get('units', '')}]")

@@ -173,7 +173,11 @@ DEFAULT_TRUTH = Truth(
     ced={0.0: 0.0, 2.0: 4000.0, 4.0: 8000.0},
 )
 
-DEFAULT_MASSES = {0.0: (0.0, 10.0, 12.5, 15.0), 2.0: (0.0, 7.5, 10.0, 12.5), 4.0: (0.0, 7.5, 10.0, 12.5)}
+DEFAULT_MASSES = {
+    0.0: (0.0, 10.0, 12.5, 15.0),
+    2.0: (0.0, 7.5, 10.0, 12.5),
+    4.0: (0.0, 7.5, 10.0, 12.5),
+}
 
 
 def make_targets(
@@ -233,15 +237,22 @@ def make_targets(
                 prm = SimParams(m, truth.ced[x], truth.period[p], truth.t_stall[p])
                 true[i, j, k] = sim.steady_rpm(prm)
     base_true = true[:, 0, :] if all_masses[0] == 0 else None
-    ref = np.array([sim.steady_rpm(SimParams(0.0, 0.0, truth.period[p], truth.t_stall[p]))
-                    for p in points])
+    ref = np.array(
+        [sim.steady_rpm(SimParams(0.0, 0.0, truth.period[p], truth.t_stall[p])) for p in points]
+    )
     offset = rng.normal(0.0, baseline_spread, size=(moist.size, 1, runs))  # per day
     rpm = np.clip(true[..., None] + rng.normal(0.0, rpm_se, size=shape), 0.0, None)
     rpm = np.where(np.isnan(true[..., None]), np.nan, rpm)
     se = np.where(np.isnan(rpm), np.nan, rpm_se)
     if base_true is not None:  # the mass-0 line after correction is the reference
-        rpm[:, 0, :, :] = ref[None, :, None] + rng.normal(0.0, rpm_se / 3, size=(moist.size, points.size, runs))
-    base = ref[None, :, None] + offset + rng.normal(0.0, rpm_se / 3, size=(moist.size, points.size, runs))
+        rpm[:, 0, :, :] = ref[None, :, None] + rng.normal(
+            0.0, rpm_se / 3, size=(moist.size, points.size, runs)
+        )
+    base = (
+        ref[None, :, None]
+        + offset
+        + rng.normal(0.0, rpm_se / 3, size=(moist.size, points.size, runs))
+    )
     raw = rpm + (base - ref[None, :, None])[:, None, :, :]
     with np.errstate(invalid="ignore"):
         valid_any = np.isfinite(rpm).any(axis=-1)
@@ -250,24 +261,62 @@ def make_targets(
     dims4 = ("moisture", "mass", "point", "run")
     ds = xr.Dataset(
         {
-            "rpm": (dims4, rpm, {"units": "1/min", "long_name": "baseline-corrected trendline rpm"}),
+            "rpm": (
+                dims4,
+                rpm,
+                {"units": "1/min", "long_name": "baseline-corrected trendline rpm"},
+            ),
             "rpm_se": (dims4, se, {"units": "1/min", "long_name": "standard error of rpm"}),
             "rpm_raw": (dims4, raw, {"units": "1/min", "long_name": "uncorrected trendline rpm"}),
-            "pooled_rpm": (dims4[:3], pooled, {"units": "1/min", "long_name": "corrected rpm pooled over runs"}),
-            "pooled_rpm_se": (dims4[:3], pooled_se, {"units": "1/min", "long_name": "standard error of pooled_rpm"}),
-            "baseline_rpm": (("moisture", "point", "run"), base, {"units": "1/min", "long_name": "each run's mass-0 line"}),
-            "baseline_rpm_se": (("moisture", "point", "run"), np.full(base.shape, rpm_se / 3),
-                                {"units": "1/min", "long_name": "standard error of baseline_rpm"}),
-            "baseline_ref_rpm": (("point",), ref, {"units": "1/min", "long_name": "pooled mass-0 line"}),
-            "baseline_ref_rpm_se": (("point",), np.full(points.size, rpm_se / 3 / math.sqrt(moist.size * runs)),
-                                    {"units": "1/min", "long_name": "standard error of baseline_ref_rpm"}),
+            "pooled_rpm": (
+                dims4[:3],
+                pooled,
+                {"units": "1/min", "long_name": "corrected rpm pooled over runs"},
+            ),
+            "pooled_rpm_se": (
+                dims4[:3],
+                pooled_se,
+                {"units": "1/min", "long_name": "standard error of pooled_rpm"},
+            ),
+            "baseline_rpm": (
+                ("moisture", "point", "run"),
+                base,
+                {"units": "1/min", "long_name": "each run's mass-0 line"},
+            ),
+            "baseline_rpm_se": (
+                ("moisture", "point", "run"),
+                np.full(base.shape, rpm_se / 3),
+                {"units": "1/min", "long_name": "standard error of baseline_rpm"},
+            ),
+            "baseline_ref_rpm": (
+                ("point",),
+                ref,
+                {"units": "1/min", "long_name": "pooled mass-0 line"},
+            ),
+            "baseline_ref_rpm_se": (
+                ("point",),
+                np.full(points.size, rpm_se / 3 / math.sqrt(moist.size * runs)),
+                {"units": "1/min", "long_name": "standard error of baseline_ref_rpm"},
+            ),
             "valid": (dims4, ~np.isnan(rpm), {"long_name": "a valid trendline exists"}),
         },
         coords={
-            "moisture": ("moisture", moist, {"units": "percent", "long_name": "moisture content, wet basis"}),
-            "mass": ("mass", all_masses, {"units": "kg", "long_name": "added mass of sand in the drum"}),
+            "moisture": (
+                "moisture",
+                moist,
+                {"units": "percent", "long_name": "moisture content, wet basis"},
+            ),
+            "mass": (
+                "mass",
+                all_masses,
+                {"units": "kg", "long_name": "added mass of sand in the drum"},
+            ),
             "point": ("point", points, {"units": "kPa", "long_name": "calibration pressure point"}),
-            "run": ("run", run, {"units": "1", "long_name": "run (repeat of the whole experiment, one day)"}),
+            "run": (
+                "run",
+                run,
+                {"units": "1", "long_name": "run (repeat of the whole experiment, one day)"},
+            ),
         },
         attrs={"source": "sandcal.standin.make_targets (synthetic, known answer)"},
     )

@@ -27,35 +27,86 @@ def _floats(text, what):
 
 
 def add_arguments(p):
-    p.add_argument("--processed", default="processed", metavar="DIR",
-                   help="folder of trendlines.nc and the outputs (default processed/)")
-    p.add_argument("--trendlines", default=None, metavar="FILE",
-                   help="trendlines file (default DIR/trendlines.nc)")
-    p.add_argument("--points", default="300,400,500", metavar="P1,P2,...",
-                   help="pressure points [kPa] (default 300,400,500)")
-    p.add_argument("--moistures", default=None, metavar="M1,M2,...",
-                   help="moistures [%%] to calibrate (default: the report's 0,2,4)")
-    p.add_argument("--masses", default=None, metavar="K1,K2,...",
-                   help="masses [kg] used at every moisture (default: the report's "
-                        "0/10/12.5/15 kg at 0 %% and 0/7.5/10/12.5 kg at 2 and 4 %%)")
-    p.add_argument("--preset", choices=("smoke", "fast", "report"), default="fast",
-                   help="DEM preset (default fast)")
-    p.add_argument("--simulator", choices=("dem", "standin"), default="dem",
-                   help="dem: LAMMPS; standin: the analytic stand-in (a demonstration with "
-                        "a known answer, not the rig)")
-    p.add_argument("--workers", type=int, default=1, metavar="N",
-                   help="simulations run side by side (default 1)")
-    p.add_argument("--mpi-ranks", type=int, default=1, metavar="M",
-                   help="MPI ranks per LAMMPS run (default 1)")
-    p.add_argument("--scheduler", default=None, metavar="ADDRESS",
-                   help="submit the simulations to this Dask distributed scheduler")
-    p.add_argument("--max-runs", type=int, default=80, metavar="N",
-                   help="most new simulations in this call (default 80)")
-    p.add_argument("--t-stall-guess", type=float, default=None, metavar="NM",
-                   help="starting stall torque [N m] (default: the simulator's, else 5)")
+    p.add_argument(
+        "--processed",
+        default="processed",
+        metavar="DIR",
+        help="folder of trendlines.nc and the outputs (default processed/)",
+    )
+    p.add_argument(
+        "--trendlines",
+        default=None,
+        metavar="FILE",
+        help="trendlines file (default DIR/trendlines.nc)",
+    )
+    p.add_argument(
+        "--points",
+        default="300,400,500",
+        metavar="P1,P2,...",
+        help="pressure points [kPa] (default 300,400,500)",
+    )
+    p.add_argument(
+        "--moistures",
+        default=None,
+        metavar="M1,M2,...",
+        help="moistures [%%] to calibrate (default: the report's 0,2,4)",
+    )
+    p.add_argument(
+        "--masses",
+        default=None,
+        metavar="K1,K2,...",
+        help="masses [kg] used at every moisture (default: the report's "
+        "0/10/12.5/15 kg at 0 %% and 0/7.5/10/12.5 kg at 2 and 4 %%)",
+    )
+    p.add_argument(
+        "--preset",
+        choices=("smoke", "fast", "report"),
+        default="fast",
+        help="DEM preset (default fast)",
+    )
+    p.add_argument(
+        "--simulator",
+        choices=("dem", "standin"),
+        default="dem",
+        help="dem: LAMMPS; standin: the analytic stand-in (a demonstration with "
+        "a known answer, not the rig)",
+    )
+    p.add_argument(
+        "--workers",
+        type=int,
+        default=1,
+        metavar="N",
+        help="simulations run side by side (default 1)",
+    )
+    p.add_argument(
+        "--mpi-ranks", type=int, default=1, metavar="M", help="MPI ranks per LAMMPS run (default 1)"
+    )
+    p.add_argument(
+        "--scheduler",
+        default=None,
+        metavar="ADDRESS",
+        help="submit the simulations to this Dask distributed scheduler",
+    )
+    p.add_argument(
+        "--max-runs",
+        type=int,
+        default=80,
+        metavar="N",
+        help="most new simulations in this call (default 80)",
+    )
+    p.add_argument(
+        "--t-stall-guess",
+        type=float,
+        default=None,
+        metavar="NM",
+        help="starting stall torque [N m] (default: the simulator's, else 5)",
+    )
     p.add_argument("--seed", type=int, default=1, help="bed seed of the runs (default 1)")
-    p.add_argument("--dry-run", action="store_true",
-                   help="print the planned simulations and their estimated cost, run nothing")
+    p.add_argument(
+        "--dry-run",
+        action="store_true",
+        help="print the planned simulations and their estimated cost, run nothing",
+    )
     p.add_argument("--no-figures", action="store_true", help="do not draw the figures")
 
 
@@ -70,8 +121,9 @@ def _simulator(args, processed: Path):
         from ..dem import Simulator
     except ImportError as exc:  # pragma: no cover - depends on the installation
         raise WorkError(f"the LAMMPS model is not available ({exc})") from None
-    return Simulator(preset=args.preset, mpi_ranks=args.mpi_ranks,
-                     workdir=processed / "cache" / "dem")
+    return Simulator(
+        preset=args.preset, mpi_ranks=args.mpi_ranks, workdir=processed / "cache" / "dem"
+    )
 
 
 def _figures(ds, figdir: Path) -> list[Path]:
@@ -106,26 +158,37 @@ def summary_text(ds) -> str:
 
     from ..calibrate import REPORT
 
+    def pm(v, e, fmt):
+        return f"{v:{fmt}} ± {e:<{fmt}}"
+
+    def rep(v, fmt):
+        return "-" if v is None else f"{v:{fmt}}"
+
     lines = [f"{'point [kPa]':>12} {'period [s]':>18} {'T_stall [N m]':>18} {'report period':>14}"]
     for p in ds["point"].values:
-        rp = REPORT["period"].get(float(p))
+        s = ds.sel(point=p)
         lines.append(
-            f"{p:12g} {float(ds.period.sel(point=p)):9.4f} ± {float(ds.period_se.sel(point=p)):.4f}"
-            f" {float(ds.t_stall.sel(point=p)):9.3f} ± {float(ds.t_stall_se.sel(point=p)):.3f}"
-            f" {('%.2f' % rp) if rp is not None else '-':>14}"
+            f"{p:12g} {pm(float(s.period), float(s.period_se), '.4f'):>18}"
+            f" {pm(float(s.t_stall), float(s.t_stall_se), '.3f'):>18}"
+            f" {rep(REPORT['period'].get(float(p)), '.2f'):>14}"
         )
     lines.append(f"{'moisture [%]':>12} {'CED [J/m^3]':>18} {'report CED':>14}")
     for m in ds["moisture"].values:
-        rc = REPORT["ced"].get(float(m))
-        lines.append(f"{m:12g} {float(ds.ced.sel(moisture=m)):9.0f} ± {float(ds.ced_se.sel(moisture=m)):<6.0f}"
-                     f" {('%.0f' % rc) if rc is not None else '-':>14}")
+        s = ds.sel(moisture=m)
+        lines.append(
+            f"{m:12g} {pm(float(s.ced), float(s.ced_se), '.0f'):>18}"
+            f" {rep(REPORT['ced'].get(float(m)), '.0f'):>14}"
+        )
     best = json.loads(ds.attrs.get("best_mapping", "{}"))
     if best:
-        lines.append("best mappings by AIC: " + ", ".join(f"{k}: {v}" for k, v in best.items() if v))
+        lines.append(
+            "best mappings by AIC: " + ", ".join(f"{k}: {v}" for k, v in best.items() if v)
+        )
     a = ds.attrs
     lines.append(
         f"model - experiment over {a['n_points']} points: RMS {a['rms_difference']:.1f} rpm, "
-        f"max {a['max_abs_difference']:.1f} rpm (report: RMS {REPORT['rms']} rpm, max {REPORT['max']:g})"
+        f"max {a['max_abs_difference']:.1f} rpm "
+        f"(report: RMS {REPORT['rms']} rpm, max {REPORT['max']:g} rpm)"
     )
     lines.append(
         f"DEM runs: {a['n_simulations_new']} new, {a['n_simulations_cached']} from the cache, "
@@ -156,7 +219,9 @@ def run(args) -> int:
     masses = _floats(args.masses, "--masses") if args.masses else None
     if args.workers < 1:
         raise InputError("--workers must be at least 1", value=args.workers)
-    trend = open_trendlines(Path(args.trendlines) if args.trendlines else processed / "trendlines.nc")
+    trend = open_trendlines(
+        Path(args.trendlines) if args.trendlines else processed / "trendlines.nc"
+    )
     try:
         from ..fit import calibration_targets
     except ImportError as exc:  # pragma: no cover
@@ -167,21 +232,34 @@ def run(args) -> int:
     settings = Settings(t_stall_guess=float(guess), max_runs=args.max_runs, seed=args.seed)
     cache = RunCache(processed / "cache" / "runs")
     if args.dry_run:
-        rows = plan(targets, sim, points=points, moistures=moistures, masses=masses,
-                    cache=cache, settings=settings)
-        print(f"{'phase':<22} {'moist %':>7} {'mass kg':>7} {'point':>6} {'period s':>9} "
-              f"{'T_stall':>8} {'cost s':>8}  status")
+        rows = plan(
+            targets,
+            sim,
+            points=points,
+            moistures=moistures,
+            masses=masses,
+            cache=cache,
+            settings=settings,
+        )
+        print(
+            f"{'phase':<22} {'moist %':>7} {'mass kg':>7} {'point':>6} {'period s':>9} "
+            f"{'T_stall':>8} {'cost s':>8}  status"
+        )
         for r in rows:
             prm = r["params"]
             status = "cached" if r["cached"] else ("planned" if r["exact"] else "estimate")
-            print(f"{r['phase']:<22} {r['moisture']:7g} {r['mass']:7g} {r['point']:6g} "
-                  f"{prm.period:9.4f} {prm.t_stall:8.3f} {r['cost_s']:8.1f}  {status}")
+            print(
+                f"{r['phase']:<22} {r['moisture']:7g} {r['mass']:7g} {r['point']:6g} "
+                f"{prm.period:9.4f} {prm.t_stall:8.3f} {r['cost_s']:8.1f}  {status}"
+            )
         todo = [r for r in rows if not r["cached"]]
         total = sum(r["cost_s"] for r in todo)
-        print(f"{len(rows)} target simulations ({len(rows) - len(todo)} cached), plus a seed "
-              f"replicate and a few refinements; estimated cost {total:.0f} s "
-              f"({total / 3600:.2f} h) at {args.workers} worker(s): "
-              f"{total / max(args.workers, 1) / 3600:.2f} h wall")
+        print(
+            f"{len(rows)} target simulations ({len(rows) - len(todo)} cached), plus a seed "
+            f"replicate and a few refinements; estimated cost {total:.0f} s "
+            f"({total / 3600:.2f} h) at {args.workers} worker(s): "
+            f"{total / max(args.workers, 1) / 3600:.2f} h wall"
+        )
         return 0
     client = None
     if args.scheduler:
@@ -189,14 +267,25 @@ def run(args) -> int:
 
         client = Client(args.scheduler)
     try:
-        ds = calibrate(targets, sim, points=points, moistures=moistures, masses=masses,
-                       cache=cache, workers=args.workers, client=client, settings=settings)
+        ds = calibrate(
+            targets,
+            sim,
+            points=points,
+            moistures=moistures,
+            masses=masses,
+            cache=cache,
+            workers=args.workers,
+            client=client,
+            settings=settings,
+        )
     finally:
         if client is not None:
             client.close()
     ds.attrs["command"] = "sandcal calibrate " + " ".join(
-        f"--{k.replace('_', '-')} {v}" for k, v in vars(args).items()
-        if k in ("points", "preset", "simulator", "workers", "mpi_ranks") and v is not None)
+        f"--{k.replace('_', '-')} {v}"
+        for k, v in vars(args).items()
+        if k in ("points", "preset", "simulator", "workers", "mpi_ranks") and v is not None
+    )
     nc = write_calibration(ds, processed / "calibration.nc")
     csv = write_model_vs_experiment(ds, processed / "model_vs_experiment.csv")
     print(summary_text(ds))

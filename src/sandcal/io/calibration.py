@@ -67,26 +67,30 @@ def model_vs_experiment_table(ds: xr.Dataset):
                 e = float(sel["experiment_rpm"])
                 if not np.isfinite(e):
                     continue
-                rows.append({
-                    "moisture_percent": float(m),
-                    "mass_kg": float(k),
-                    "point_kPa": float(p),
-                    "period_s": float(ds["period"].sel(point=p)),
-                    "t_stall_Nm": float(ds["t_stall"].sel(point=p)),
-                    "ced_J_m3": float(ds["ced"].sel(moisture=m)) if k > 0 else 0.0,
-                    "model_rpm": float(sel["model_rpm"]),
-                    "model_rpm_se": float(sel["model_rpm_se"]),
-                    "experiment_rpm": e,
-                    "experiment_rpm_se": float(sel["experiment_rpm_se"]),
-                    "difference_rpm": float(sel["difference"]),
-                })
+                rows.append(
+                    {
+                        "moisture_percent": float(m),
+                        "mass_kg": float(k),
+                        "point_kPa": float(p),
+                        "period_s": float(ds["period"].sel(point=p)),
+                        "t_stall_Nm": float(ds["t_stall"].sel(point=p)),
+                        "ced_J_m3": float(ds["ced"].sel(moisture=m)) if k > 0 else 0.0,
+                        "model_rpm": float(sel["model_rpm"]),
+                        "model_rpm_se": float(sel["model_rpm_se"]),
+                        "experiment_rpm": e,
+                        "experiment_rpm_se": float(sel["experiment_rpm_se"]),
+                        "difference_rpm": float(sel["difference"]),
+                    }
+                )
     return pd.DataFrame(rows)
 
 
 def write_model_vs_experiment(ds: xr.Dataset, dest) -> Path:
     """Write the model-vs-experiment table as CSV at *dest* atomically."""
     buf = io.StringIO()
-    buf.write("# sandcal calibrate: model (simulated steady rpm) vs experiment (baseline-corrected "
-              "trendline rpm, pooled over runs); difference = model - experiment [1/min]\n")
+    buf.write(
+        "# sandcal calibrate: model (simulated steady rpm) vs experiment (baseline-corrected "
+        "trendline rpm, pooled over runs); difference = model - experiment [1/min]\n"
+    )
     model_vs_experiment_table(ds).to_csv(buf, index=False, float_format="%.6g")
     return write_text_atomic(dest, buf.getvalue())

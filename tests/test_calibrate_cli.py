@@ -1,0 +1,118 @@
+"""``sandcal calibrate``: exit codes, outputs, dry run; calibration.nc round trip; figures."""
+
+import numpy as np
+import pandas as pd
+import pytest
+import xarray as xr
+
+from sandcal.cli import main
+from sandcal.standin import StandIn, make_targets
+
+
+@pytest.fixture
+def fake_fit(monkeypatch, tmp_path):
+    """A processed/ folder whose trendlines yield the stand-in's targets."""
+    import sandcal.fit
+    import sandcal.io.trendlines
+
+    processed = tmp_path / "processed"
+    processed.mkdir()
+    (processed / "trendlines.nc").write_bytes(b"")  # opened through the patched reader
+    targets = make_targets(StandIn(), seed=1)
+    monkeypatch.setattr(sandcal.io.trendlines, "open_trendlines", lambda path: xr.Dataset())
+    monkeypatch.setattr(sandcal.fit, "calibration_targets", lambda trend, points: targets)
+    return processed
+
+
+def test_missing_trendlines_is_exit_2_with_a_clear_message(tmp_path, capsys):
+    rc = main(["calibrate", "--processed", str(tmp_path / "nowhere"), "--simulator", "standin"])
+    err = capsys.readouterr().err
+    assert rc == 2
+    assert "trendlines.nc" in err and "sandcal fit" in err
+    assert "Traceback" not in err
+
+
+def test_bad_points_is_exit_2(tmp_path, capsys):
+    rc = main(["calibrate", "--processed", str(tmp_path), "--points", "300,abc"])
+    assert rc == 2
+    assert "--points" in capsys.readouterr().err
+
+
+def test_point_not_in_targets_is_exit_2(fake_fit, capsys):
+    rc = main(
+        ["calibrate", "--processed", str(fake_fit), "--simulator", "standin", "--points", "300,450"]
+    )
+    assert rc == 2
+    assert "450" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_calibrate_writes_outputs_and_reruns_from_cache(fake_fit, capsys):
+    argv = ["calibrate", "--processed", str(fake_fit), "--simulator", "standin"]
+    assert main(argv) == 0
+    out = capsys.readouterr().out
+    assert "DEM runs:" in out and "report period" in out and "RMS" in out
+    ds = xr.open_dataset(fake_fit / "calibration.nc")
+    assert ds.attrs["product"] == "sandcal calibration"
+    n_new = ds.attrs["n_simulations_new"]
+    assert 0 < n_new <= 40
+    assert len(list((fake_fit / "cache" / "runs").glob("*.json"))) == n_new
+    csv = pd.read_csv(fake_fit / "model_vs_experiment.csv", comment="#")
+    assert len(csv) == 36
+    np.testing.assert_allclose(csv.difference_rpm, csv.model_rpm - csv.experiment_rpm, atol=1e-3)
+    for name in ("calibration_period.png", "calibration_ced.png", "model_vs_experiment_4pct.png"):
+        assert (fake_fit / "figures" / name).stat().st_size > 1000
+    ds.close()
+    assert main(argv + ["--no-figures"]) == 0
+    assert "0 new" in capsys.readouterr().out
+
+
+def test_dry_run_prints_the_plan_and_runs_nothing(fake_fit, capsys):
+    assert (
+        main(["calibrate", "--processed", str(fake_fit), "--simulator", "standin", "--dry-run"])
+        == 0
+    )
+    out = capsys.readouterr().out
+    assert "planned" in out and "estimated cost" in out
+    assert not (fake_fit / "calibration.nc").exists()
+    assert not (fake_fit / "cache" / "runs").exists()
+
+
+def test_roundtrip_and_plots(tmp_path):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from sandcal import plot_calibration as pc
+    from sandcal.calibrate import calibrate
+    from sandcal.io.calibration import (
+        model_vs_experiment_table,
+        open_calibration,
+        write_calibration,
+    )
+
+    sim = StandIn()
+    ds = calibrate(make_targets(sim, seed=2), sim)
+    path = write_calibration(ds, tmp_path / "calibration.nc")
+    back = open_calibration(path)
+    for name in ("period", "t_stall", "ced", "model_rpm", "sim_rpm", "period_fit_coef"):
+        xr.testing.assert_allclose(back[name], ds[name])
+    assert list(back.sim_status.values) == list(ds.sim_status.values)
+    assert back.period.attrs["units"] == "s"
+    tab = model_vs_experiment_table(back)
+    assert len(tab) == 36
+    ax = pc.plot_period(back)
+    assert "[s]" in ax.get_ylabel()
+    assert pc.plot_ced(back).get_xlabel().endswith("[percent]")
+    ax = pc.plot_model_vs_experiment(back, 2.0)
+    assert len(ax.lines) >= 3
+
+
+def test_open_calibration_rejects_foreign_files(tmp_path):
+    from sandcal.errors import InputError
+    from sandcal.io.calibration import open_calibration
+
+    with pytest.raises(InputError, match="no calibration file"):
+        open_calibration(tmp_path / "missing.nc")
+    xr.Dataset({"x": ("a", [1.0])}).to_netcdf(tmp_path / "other.nc")
+    with pytest.raises(InputError, match="not a sandcal calibration"):
+        open_calibration(tmp_path / "other.nc")
