@@ -128,3 +128,54 @@ def test_screenshot_of_the_page(tmp_path):
     data = png.read_bytes()
     assert data[:8] == b"\x89PNG\r\n\x1a\n"
     assert int.from_bytes(data[16:20], "big") == 1400
+
+
+@pytest.fixture(scope="module")
+def bundled_processed(tmp_path_factory):
+    """The whole pipeline on the bundled campaign, calibrated with the stand-in."""
+    from pathlib import Path
+
+    from sandcal.cli import main
+
+    root = Path(__file__).resolve().parents[1]
+    out = tmp_path_factory.mktemp("processed")
+    for argv in (
+        ["ingest", str(root / "raw"), "--processed", str(out)],
+        ["fit", "--processed", str(out), "--no-figures"],
+        ["calibrate", "--processed", str(out), "--simulator", "standin", "--no-figures"],
+        ["report", "--processed", str(out)],
+    ):
+        assert main(argv) == 0, argv
+    return out
+
+
+@pytest.mark.slow
+def test_full_report_of_the_bundled_campaign_renders_every_figure(bundled_processed, tmp_path):
+    import xarray as xr
+
+    page = (bundled_processed / "report" / "index.html").read_text()
+    images, dom = probe_images(page, tmp_path)
+    with xr.open_dataset(bundled_processed / "trendlines.nc") as tr:
+        n_moist = tr.sizes["moisture"]
+    with xr.open_dataset(bundled_processed / "calibration.nc") as cal:
+        n_cal_moist = cal.sizes["moisture"]
+        n_sims = cal.sizes["sim"]
+    # trendlines as read and corrected per moisture, initial states, rpm vs
+    # moisture, period and CED mappings, model vs experiment per moisture
+    assert len(images) == 2 * n_moist + 2 + 2 + n_cal_moist
+    for img in images:
+        assert img["complete"] and img["w"] > 200 and img["h"] > 150, img
+    assert "analytic stand-in simulator" in dom
+    assert f"{n_sims} simulations used" in dom
+    # a look at it: the screenshot is kept next to the page for a person to open
+    shot = bundled_processed / "report" / "screenshot.png"
+    res = chromium(
+        [
+            f"--screenshot={shot}",
+            "--window-size=1400,5000",
+            "--virtual-time-budget=5000",
+            (bundled_processed / "report" / "index.html").as_uri(),
+        ],
+        tmp_path,
+    )
+    assert res.returncode == 0 and shot.read_bytes()[:4] == b"\x89PNG"
