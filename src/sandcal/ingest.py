@@ -25,8 +25,11 @@ Rules
 from __future__ import annotations
 
 import datetime as _dt
+import itertools
 import json
 import logging
+from collections import deque
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -95,19 +98,24 @@ def assign_readings(steps: Steps, readings: Readings) -> Assigned:
     rpm = readings.rpm[keep]
     time = readings.time[keep]
 
-    pairs = np.stack([steps.mass, steps.pressure], axis=1)
-    cells, cell_of_step, rows_per_cell = np.unique(
-        pairs, axis=0, return_inverse=True, return_counts=True
-    )
+    um, mi = np.unique(steps.mass, return_inverse=True)
+    up, pi = np.unique(steps.pressure, return_inverse=True)
+    code = mi.ravel().astype(np.int64) * up.size + pi.ravel()
+    ucode, cell_of_step, rows_per_cell = np.unique(code, return_inverse=True, return_counts=True)
     cell_of_step = cell_of_step.ravel()
+    cells = np.stack([um[ucode // up.size], up[ucode % up.size]], axis=1)
     cell = cell_of_step[step]
     # repeat number: rank of each reading within its cell, in time order
-    order = np.argsort(cell, kind="stable")
-    sorted_cell = cell[order]
-    first = np.r_[0, np.flatnonzero(np.diff(sorted_cell)) + 1]
-    group_start = np.repeat(first, np.diff(np.r_[first, sorted_cell.size]))
-    repeat = np.empty(cell.size, dtype=np.int64)
-    repeat[order] = np.arange(cell.size) - group_start + 1
+    if (rows_per_cell == 1).all():  # each cell set once: rank within the step
+        starts = np.searchsorted(step, np.arange(len(steps)))
+        repeat = np.arange(step.size) - starts[step] + 1
+    else:
+        order = np.argsort(cell, kind="stable")
+        sorted_cell = cell[order]
+        first = np.r_[0, np.flatnonzero(np.diff(sorted_cell)) + 1]
+        group_start = np.repeat(first, np.diff(np.r_[first, sorted_cell.size]))
+        repeat = np.empty(cell.size, dtype=np.int64)
+        repeat[order] = np.arange(cell.size) - group_start + 1
 
     repeated = [
         (float(cells[k, 0]), float(cells[k, 1]), int(rows_per_cell[k]))
@@ -144,6 +152,42 @@ def session_block(
     return rpm, t
 
 
+@dataclass
+class CompactSteps:
+    """A lab sheet kept small while the other sessions are read: the times, and
+    codes into the session's distinct masses and pressures (same interface as
+    :class:`~sandcal.io.rawlogs.Steps` for :func:`assign_readings`)."""
+
+    time: np.ndarray
+    mass_values: np.ndarray
+    mass_code: np.ndarray
+    pressure_values: np.ndarray
+    pressure_code: np.ndarray
+
+    @classmethod
+    def of(cls, steps: Steps) -> CompactSteps:
+        mv, mc = np.unique(steps.mass, return_inverse=True)
+        pv, pc = np.unique(steps.pressure, return_inverse=True)
+        return cls(
+            steps.time,
+            mv,
+            mc.ravel().astype(np.min_scalar_type(max(mv.size - 1, 0))),
+            pv,
+            pc.ravel().astype(np.min_scalar_type(max(pv.size - 1, 0))),
+        )
+
+    @property
+    def mass(self) -> np.ndarray:
+        return self.mass_values[self.mass_code]
+
+    @property
+    def pressure(self) -> np.ndarray:
+        return self.pressure_values[self.pressure_code]
+
+    def __len__(self) -> int:
+        return len(self.time)
+
+
 # --------------------------------------------------------------------------
 # the campaign
 # --------------------------------------------------------------------------
@@ -166,10 +210,19 @@ def check_unique_sessions(logs: list[SessionLog], display=None) -> None:
 
 def campaign_coords(logs: list[SessionLog]) -> dict[str, np.ndarray]:
     """Sorted moisture [percent], mass [kg], pressure [kPa] and run seen in *logs*."""
+
+    def distinct(steps, name):
+        values = getattr(steps, f"{name}_values", None)
+        return values if values is not None else np.unique(getattr(steps, name))
+
     return {
         S.MOISTURE: np.unique([lg.meta.moisture_content for lg in logs]).astype(float),
-        S.MASS: np.unique(np.concatenate([lg.steps.mass for lg in logs])).astype(float),
-        S.PRESSURE: np.unique(np.concatenate([lg.steps.pressure for lg in logs])).astype(float),
+        S.MASS: np.unique(np.concatenate([distinct(lg.steps, "mass") for lg in logs])).astype(
+            float
+        ),
+        S.PRESSURE: np.unique(
+            np.concatenate([distinct(lg.steps, "pressure") for lg in logs])
+        ).astype(float),
         S.RUN: np.unique([lg.meta.run for lg in logs]).astype(np.int64),
     }
 
@@ -350,6 +403,7 @@ def ingest_folder(
     command: str = "sandcal ingest",
     expected_repeats: int = EXPECTED_REPEATS,
     show_progress: bool = True,
+    workers: int = 2,
 ) -> IngestSummary:
     """Read every session folder of *raw_dir* and write *dest* (experiments.nc).
 
@@ -367,37 +421,53 @@ def ingest_folder(
     from .io import experiments as ioexp
     from .progress import progress
 
+    hide = None if show_progress else True
     raw_dir = Path(raw_dir)
     folders = rawlogs.find_sessions(raw_dir)
-    logs = [
-        rawlogs.read_session(f, readings=False, display=f)
-        for f in progress(
-            folders, desc="lab sheets", unit="session", disable=None if show_progress else True
-        )
-    ]
+    logs = []
+    for f in progress(folders, desc="lab sheets", unit="session", disable=hide):
+        lg = rawlogs.read_session(f, readings=False, display=f)
+        lg.steps = CompactSteps.of(lg.steps)  # small while the tachometer files are read
+        logs.append(lg)
     check_unique_sessions(logs)
     coords = campaign_coords(logs)
     names = {lg.folder: lg.folder.relative_to(raw_dir).as_posix() for lg in logs}
     table = session_table(logs, coords)
     summary = IngestSummary(expected_repeats=expected_repeats)
-    with ioexp.ExperimentsWriter(dest, table) as writer:
-        bar = progress(
-            logs, desc="tachometer", unit="session", disable=None if show_progress else True
-        )
-        for lg in bar:
-            path = lg.folder / rawlogs.TACHOMETER_FILE
-            data = path.read_bytes()
-            lg.sha256[rawlogs.TACHOMETER_FILE] = rawlogs.sha256_hex(data)
-            readings = rawlogs.parse_tachometer(data, file=path)
-            a = assign_readings(lg.steps, readings)
-            del readings, data
+    mass_c, pres_c = coords[S.MASS], coords[S.PRESSURE]
+
+    def load(lg):
+        """Read, hash, parse and assign one tachometer export (runs in a worker thread)."""
+        path = lg.folder / rawlogs.TACHOMETER_FILE
+        data = path.read_bytes()
+        digest = rawlogs.sha256_hex(data)
+        readings = rawlogs.parse_tachometer(data, file=path)
+        del data
+        a = assign_readings(lg.steps, readings)
+        n_rep = int(a.repeat.max()) if a.repeat.size else 0
+        block = session_block(a, mass_c, pres_c, n_rep) if n_rep else None
+        return digest, a, block
+
+    with ioexp.ExperimentsWriter(dest, table) as writer, ThreadPoolExecutor(workers) as pool:
+        bar = progress(total=len(logs), desc="tachometer", unit="session", disable=hide)
+        pending = deque()
+        todo = iter(logs)
+        for lg in itertools.islice(todo, 2 * workers):
+            pending.append((lg, pool.submit(load, lg)))
+        while pending:
+            lg, fut = pending.popleft()
+            digest, a, block = fut.result()
+            nxt = next(todo, None)
+            if nxt is not None:
+                pending.append((nxt, pool.submit(load, nxt)))
+            lg.sha256[rawlogs.TACHOMETER_FILE] = digest
             i = int(np.searchsorted(coords[S.MOISTURE], lg.meta.moisture_content))
             j = int(np.searchsorted(coords[S.RUN], lg.meta.run))
-            n_rep = int(a.repeat.max()) if a.repeat.size else 0
-            if n_rep:
-                rpm, t = session_block(a, coords[S.MASS], coords[S.PRESSURE], n_rep)
-                writer.write_session(i, j, rpm, t)
+            if block is not None:
+                writer.write_session(i, j, *block)
             summary.add(names[lg.folder], lg.steps, a)
+            bar.update(1)
+        bar.close()
         attrs = provenance(logs, command=command, names=names)
         attrs["raw_folder"] = str(raw_dir)
         writer.finish(attrs)

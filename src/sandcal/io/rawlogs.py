@@ -293,6 +293,9 @@ def parse_regulator(data: bytes, file="regulator.csv") -> Steps:
     """
     data = _strip_trailing_blank(data)
     _check_header(_first_line(data), REGULATOR_COLUMNS, file)
+    fast = _regulator_fast(data)
+    if fast is not None:
+        return fast
     try:
         df = pd.read_csv(
             io.BytesIO(data),
@@ -358,6 +361,42 @@ def parse_regulator(data: bytes, file="regulator.csv") -> Steps:
         pressure=out["pressure_kPa"],
         note=df["note"].fillna("").tolist(),
         line=lines,
+    )
+
+
+def _regulator_fast(data: bytes) -> Steps | None:
+    """Parse a well-formed lab sheet quickly; None if anything looks off (the
+    checking path then finds and reports the problem)."""
+    try:
+        df = pd.read_csv(
+            io.BytesIO(data),
+            dtype={
+                "time": str,
+                "added_mass_kg": np.float64,
+                "pressure_kPa": np.float64,
+                "note": str,
+            },
+            keep_default_na=False,
+            skip_blank_lines=False,
+            engine="c",
+        )
+        t = pd.to_datetime(df["time"], format="ISO8601")
+    except (ValueError, TypeError, pd.errors.ParserError, UnicodeDecodeError):
+        return None
+    if getattr(t.dt, "tz", None) is not None or t.isna().any():
+        return None
+    mass = df["added_mass_kg"].to_numpy()
+    pres = df["pressure_kPa"].to_numpy()
+    tns = t.to_numpy(dtype="datetime64[ns]")
+    if not (np.isfinite(mass).all() and np.isfinite(pres).all()):
+        return None
+    if (mass < 0).any() or (pres < 0).any() or (np.diff(tns) <= np.timedelta64(0, "ns")).any():
+        return None
+    note = df["note"]
+    if note.isna().any():
+        return None
+    return Steps(
+        time=tns, mass=mass, pressure=pres, note=note.tolist(), line=np.arange(len(df)) + 2
     )
 
 
