@@ -92,9 +92,8 @@ def main(argv=None) -> int:
     tracemalloc.stop()
     rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024  # KiB -> MiB on Linux
 
-    print(
-        f"ingest: {n} readings; cold run {cold:.2f} s, warm runs {', '.join(f'{t:.2f}' for t in times)} s"
-    )
+    warm = ", ".join(f"{t:.2f}" for t in times)
+    print(f"ingest: {n} readings; cold run {cold:.2f} s, warm runs {warm} s")
     print(f"ingest speed (median of warm runs): {n / dt:,.0f} readings/s")
     print(f"best warm run: {n / min(times):,.0f}; cold run: {n / cold:,.0f} (per second)")
     print(f"dense arrays (rpm + reading_time, dims {s.shape}): {dense_mb:.1f} MB")

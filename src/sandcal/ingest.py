@@ -475,7 +475,7 @@ def ingest_folder(
         summary.cells = int(np.prod(writer.shape))
         summary.cells_missing = summary.cells - summary.kept
     summary.output = str(dest)
-    log.info(
+    log.debug(
         "ingested %d readings from %d sessions into %s", summary.readings, summary.sessions, dest
     )
     return summary

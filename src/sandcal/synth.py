@@ -317,7 +317,7 @@ def run_lines(design: xr.Dataset, runs, rng, odd_lines=None) -> xr.Dataset:
     odd_lines = ODD_LINES if odd_lines is None else odd_lines
     runs = np.asarray(runs, dtype=np.int64)
     moist, mass = design[S.MOISTURE].values, design[S.MASS].values
-    nm, na, nr = moist.size, mass.size, runs.size
+    nm, nr = moist.size, runs.size
     signs = np.stack([_run_signs(nr, rng) for _ in range(nm)])  # (moisture, run)
     d = signs * design["run_spread_700"].values[:, None] / (2 * 700.0)  # slope offset
     a = np.repeat(design["intercept"].values[:, :, None], nr, axis=2)

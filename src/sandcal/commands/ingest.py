@@ -23,7 +23,7 @@ def add_arguments(p):
         type=int,
         default=5,
         metavar="N",
-        help="readings a step normally holds; the summary lists steps with other counts (default 5)",
+        help="readings a step normally holds; the summary lists other counts (default 5)",
     )
 
 

@@ -158,7 +158,10 @@ def parse_session_toml(text: str, file="session.toml") -> SessionMeta:
             lines = text.splitlines()
             if 0 < line <= len(lines):
                 bad = lines[line - 1].strip()
-        raise InputError(f"not valid TOML: {msg}", file=file, line=line, value=bad) from None
+        what = f"not valid TOML: {msg}"
+        if bad is not None and re.match(r"^\s*date\s*=", bad):
+            what = f"'date' is not a valid TOML date such as 2020-01-12 ({msg})"
+        raise InputError(what, file=file, line=line, value=bad) from None
 
     sess = doc.get("session")
     if not isinstance(sess, dict):
@@ -630,13 +633,12 @@ def _tachometer_find_error(data: bytes, file) -> None:
         "No.",
     )
     d = df["Date"].str.strip()
-    dok = np.zeros(n, dtype=bool)
     dt = pd.to_datetime(d, format="%Y/%m/%d", errors="coerce")
     dok = dt.notna().to_numpy() & d.str.fullmatch(r"\d{4}/\d{2}/\d{2}").to_numpy(dtype=bool)
     note(~dok & ~blank, "Date is not a YYYY/MM/DD date", "Date")
     tt = df["Time"].str.strip()
     tok = pd.to_datetime(tt, format="%H:%M:%S", errors="coerce").notna().to_numpy()
-    tok &= tt.str.fullmatch(r"\d{2}:\d{2}:\d{2}").to_numpy(dtype=bool)
+    tok = tok & tt.str.fullmatch(r"\d{2}:\d{2}:\d{2}").to_numpy(dtype=bool)
     note(~tok & ~blank, "Time is not a HH:MM:SS time", "Time")
     r = df["RPM"].str.strip()
     rv = pd.to_numeric(r.where(r != OVERLOAD, "nan"), errors="coerce").to_numpy(dtype=float)
