@@ -72,11 +72,15 @@ def make_experiments(
     t0 = np.datetime64("2020-01-12T09:00:00", "s")
     idx = np.arange(rpm.size, dtype="int64").reshape(rpm.shape) * 3
     ds["reading_time"] = (schema.EXPERIMENT_DIMS, t0 + idx.astype("timedelta64[s]"))
-    ds["session_date"] = ((schema.MOISTURE, schema.RUN),
-                          np.full((M, R), np.datetime64("2020-01-12", "ns")))
+    ds["session_date"] = (
+        (schema.MOISTURE, schema.RUN),
+        np.full((M, R), np.datetime64("2020-01-12", "ns")),
+    )
     ds["ambient_temperature"] = ((schema.MOISTURE, schema.RUN), np.full((M, R), 25.0))
-    ds["source_folder"] = ((schema.MOISTURE, schema.RUN),
-                           np.array([[f"mc{m:g}_run{r}" for r in runs] for m in moistures]))
+    ds["source_folder"] = (
+        (schema.MOISTURE, schema.RUN),
+        np.array([[f"mc{m:g}_run{r}" for r in runs] for m in moistures]),
+    )
     schema.annotate(ds, schema.EXPERIMENTS)
     truth = xr.Dataset(
         {"intercept": (schema.LINE_DIMS, ti), "slope": (schema.LINE_DIMS, ts)},

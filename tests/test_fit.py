@@ -7,8 +7,8 @@ import warnings
 import numpy as np
 import pytest
 import xarray as xr
-from _fit_data import make_experiments
 
+from _fit_data import make_experiments
 from sandcal import schema
 from sandcal.errors import InputError
 from sandcal.fit import (
@@ -37,15 +37,23 @@ def test_ols_matches_statsmodels_both_covariances(campaign):
         rep = line_report(t, m, a, r)
         line = t.sel(moisture=m, mass=a, run=r)
         np.testing.assert_allclose(rep.ols.params, [line.intercept, line.slope], rtol=1e-9)
-        np.testing.assert_allclose(rep.ols.bse, [line.intercept_se_iid, line.slope_se_iid],
-                                   rtol=1e-9)
+        np.testing.assert_allclose(
+            rep.ols.bse, [line.intercept_se_iid, line.slope_se_iid], rtol=1e-9
+        )
         np.testing.assert_allclose(rep.ols.rsquared, line.r2, rtol=1e-9)
         np.testing.assert_allclose(rep.steps.params, rep.ols.params, rtol=1e-9)
         np.testing.assert_allclose(rep.steps.bse, [line.intercept_se, line.slope_se], rtol=1e-9)
-        np.testing.assert_allclose(rep.steps.cov_params()[0, 1], line.slope_intercept_cov,
-                                   rtol=1e-9)
-        lo, hi = rep.steps.conf_int(0.05)[1]
-        np.testing.assert_allclose([lo, hi], [line.slope_ci_low, line.slope_ci_high], rtol=1e-9)
+        np.testing.assert_allclose(
+            rep.steps.cov_params()[0, 1], line.slope_intercept_cov, rtol=1e-9
+        )
+        from scipy import stats
+
+        tq = stats.t.ppf(0.975, int(line.n_steps) - 2)
+        np.testing.assert_allclose(
+            [line.slope - tq * line.slope_se, line.slope + tq * line.slope_se],
+            [line.slope_ci_low, line.slope_ci_high],
+            rtol=1e-9,
+        )
         assert "Trendline" in rep.summary()
 
 
@@ -74,7 +82,9 @@ def test_ols_hand_computed_r2_and_se():
     # step-level: residual variance of the means, K - 2 = 2 dof, weights 2
     ym = y[0].mean(1)
     rm = ym - a - b * x
-    np.testing.assert_allclose(out["var_slope"], 2 * (rm**2).sum() / 2 / (2 * ((x - x.mean()) ** 2).sum()))
+    np.testing.assert_allclose(
+        out["var_slope"], 2 * (rm**2).sum() / 2 / (2 * ((x - x.mean()) ** 2).sum())
+    )
 
 
 def test_york_agrees_with_scipy_odr():
@@ -93,7 +103,10 @@ def test_york_agrees_with_scipy_odr():
         res = odr.ODR(data, odr.unilinear, beta0=[0.8, -100]).run()
     np.testing.assert_allclose(out["slope"][0], res.beta[0], rtol=1e-6)
     np.testing.assert_allclose(out["intercept"][0], res.beta[1], rtol=1e-5)
-    np.testing.assert_allclose(np.sqrt(out["var_slope"][0]), res.sd_beta[0], rtol=2e-2)
+    # scipy.odr scales by the reduced chi-square always; sandcal only where it exceeds 1
+    np.testing.assert_allclose(out["chi2_reduced"][0], res.res_var, rtol=1e-3)
+    sd = res.sd_beta[0] * np.sqrt(max(res.res_var, 1.0) / res.res_var)
+    np.testing.assert_allclose(np.sqrt(out["var_slope"][0]), sd, rtol=2e-2)
     assert out["converged"][0]
 
 
@@ -119,13 +132,14 @@ def _coverage(t, truth, prefix=""):
     return np.concatenate(inside)
 
 
-@pytest.mark.slow
 def test_fitted_lines_lie_within_3_se_of_the_truth():
     """>= 95 % of slopes and intercepts within 3 SE of the known line, OLS and York."""
     hits, hits_odr = [], []
     for seed in range(6):
         ds, truth = make_experiments(
-            moistures=(0.0, 1.0, 2.0, 3.0), runs=(1, 2, 3), masses=(0.0, 2.5, 5.0, 7.5, 10.0),
+            moistures=(0.0, 1.0, 2.0, 3.0),
+            runs=(1, 2, 3),
+            masses=(0.0, 2.5, 5.0, 7.5, 10.0),
             seed=100 + seed,
         )
         t = fit_trendlines(ds)
@@ -135,6 +149,21 @@ def test_fitted_lines_lie_within_3_se_of_the_truth():
     assert hits.size > 300
     assert hits.mean() >= 0.95, hits.mean()
     assert hits_odr.mean() >= 0.95, hits_odr.mean()
+
+
+def test_step_scale_never_below_the_reading_error_model():
+    """A few-step line that happens to fit perfectly still gets the gauge error."""
+    x = np.array([500.0, 600.0, 700.0])
+    y = (-300 + 0.7 * x)[None, :, None] + np.array([[[-0.1, 0.0, 0.1]]])
+    st = step_stats(y, np.ones_like(y, bool))
+    bare = ols_lines(x, st)
+    floor = ols_lines(x, st, sigma_x=10.0)
+    sw2 = 0.01  # pooled repeat variance
+    want = 3 * (0.7**2 * 10.0**2) + sw2  # n (b^2 sx^2) + sw^2
+    np.testing.assert_allclose(floor["scale"], want, rtol=1e-6)
+    np.testing.assert_allclose(floor["var_slope"], want / (3 * 2 * 100.0**2), rtol=1e-6)
+    assert bare["var_slope"][0] < 1e-6 * floor["var_slope"][0]
+    np.testing.assert_allclose(floor["slope"], bare["slope"])
 
 
 def test_readings_taken_independent_understate_the_error():
@@ -214,7 +243,8 @@ def test_low_r2_flagged_and_named(campaign):
     noisy = ds["rpm"].sel(mass=10.0, run=2)
     rng = np.random.default_rng(0)
     ds["rpm"].loc[{"mass": 10.0, "run": 2}] = xr.where(
-        noisy > 0, noisy + rng.normal(0, 60, noisy.shape), noisy)
+        noisy > 0, noisy + rng.normal(0, 60, noisy.shape), noisy
+    )
     t = fit_trendlines(ds, r2_min=0.915)
     r2 = float(t["r2"].sel(moisture=0.0, mass=10.0, run=2))
     assert r2 < 0.915
@@ -252,8 +282,10 @@ def test_baseline_correction_formula(campaign):
         t["slope_corrected"].sel(mass=10.0),
         t["slope"].sel(mass=10.0) - t["baseline_slope"] + t["baseline_ref_slope"],
     )
-    xr.testing.assert_allclose(t["drop_intercept"],
-                               (t["baseline_intercept"] - t["intercept"]).transpose(*t["intercept"].dims))
+    xr.testing.assert_allclose(
+        t["drop_intercept"],
+        (t["baseline_intercept"] - t["intercept"]).transpose(*t["intercept"].dims),
+    )
     # the day-to-day difference is removed: runs differ by ~50 rpm raw, not after correction
     ds, _ = make_experiments(base_intercept=(-60.0, -10.0), base_slope=(0.8, 0.8), seed=11)
     t = fit_trendlines(ds)
@@ -305,10 +337,15 @@ def test_calibration_targets_contract_and_formulas(campaign):
     nB = int(t["baseline_valid"].sum())
     for p in pts:
         raw = float(line.intercept + line.slope * p)
-        vraw = float(line.intercept_se**2 + p**2 * line.slope_se**2 + 2 * p * line.slope_intercept_cov)
+        vraw = float(
+            line.intercept_se**2 + p**2 * line.slope_se**2 + 2 * p * line.slope_intercept_cov
+        )
         Bk = t["baseline_intercept"] + t["baseline_slope"] * p
-        vBk = (t["baseline_intercept_se"] ** 2 + p**2 * t["baseline_slope_se"] ** 2
-               + 2 * p * t["baseline_cov"])
+        vBk = (
+            t["baseline_intercept_se"] ** 2
+            + p**2 * t["baseline_slope_se"] ** 2
+            + 2 * p * t["baseline_cov"]
+        )
         Br, vBr = float(Bk.sel(moisture=0.0, run=1)), float(vBk.sel(moisture=0.0, run=1))
         want = raw - Br + float(Bk.mean())
         vwant = vraw + (1 - 1 / nB) ** 2 * vBr + (float(vBk.sum()) - vBr) / nB**2
@@ -351,11 +388,13 @@ def test_rpm_at_table(campaign):
     _, _, t = campaign
     tab = rpm_at(t, 700)
     line = t.sel(moisture=2.0, mass=10.0)
-    np.testing.assert_allclose(tab["rpm"].sel(moisture=2.0, mass=10.0),
-                               np.clip(line.intercept + line.slope * 700, 0, None))
+    np.testing.assert_allclose(
+        tab["rpm"].sel(moisture=2.0, mass=10.0), np.clip(line.intercept + line.slope * 700, 0, None)
+    )
     # free rotation reads on the run's own initial state
-    np.testing.assert_allclose(tab["rpm"].sel(moisture=2.0, mass=2.5),
-                               t["baseline_rpm"].sel(moisture=2.0, pressure=700))
+    np.testing.assert_allclose(
+        tab["rpm"].sel(moisture=2.0, mass=2.5), t["baseline_rpm"].sel(moisture=2.0, pressure=700)
+    )
     assert (tab["regime"].sel(mass=2.5) == S.FREE).all()
     np.testing.assert_allclose(tab["pooled_rpm"], tab["rpm"].mean("run"))
     assert tab["pooled_rpm"].attrs["units"] == "1/min"

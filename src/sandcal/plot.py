@@ -11,8 +11,12 @@ from . import schema
 #: Colours of the runs, as in the report (run 1 blue, run 2 red).
 RUN_COLOURS = ("tab:blue", "tab:red", "tab:green", "tab:purple", "tab:orange", "tab:brown")
 # regime code -> (marker, filled, label)
-_MARKERS = {0: ("x", True, "stalled"), 1: ("o", False, "free rotation"),
-            2: ("o", True, "contact"), 3: ("s", True, "initial state")}
+_MARKERS = {
+    0: ("x", True, "stalled"),
+    1: ("o", False, "free rotation"),
+    2: ("o", True, "contact"),
+    3: ("s", True, "initial state"),
+}
 
 
 def _ax(ax):
@@ -58,15 +62,19 @@ def plot_trendlines(trend, moisture, ax=None, *, corrected=False):
         tr = t.sel({schema.RUN: run})
         for code, (marker, filled, _) in _MARKERS.items():
             sel = tr[yname].where(tr["regime"] == code)
-            xs = np.broadcast_to(x[None, :, None], sel.transpose(schema.MASS, schema.PRESSURE,
-                                                                 schema.REPEAT).shape)
+            xs = np.broadcast_to(
+                x[None, :, None], sel.transpose(schema.MASS, schema.PRESSURE, schema.REPEAT).shape
+            )
             ys = sel.transpose(schema.MASS, schema.PRESSURE, schema.REPEAT).values
             ok = np.isfinite(ys)
             if not ok.any():
                 continue
             seen_regimes.add(code)
-            style = ({"c": colour} if marker == "x" else
-                     {"facecolors": colour if filled else "none", "edgecolors": colour})
+            style = (
+                {"c": colour}
+                if marker == "x"
+                else {"facecolors": colour if filled else "none", "edgecolors": colour}
+            )
             ax.scatter(xs[ok], ys[ok], s=10, marker=marker, linewidths=0.8, alpha=0.6, **style)
         for mass in tr[schema.MASS].values:
             line = tr[lname].sel({schema.MASS: mass}).values
@@ -74,8 +82,11 @@ def plot_trendlines(trend, moisture, ax=None, *, corrected=False):
             if np.isfinite(shown).any():
                 ax.plot(x, shown, color=colour, lw=1.2)
                 ends.append((float(shown[np.isfinite(shown)][-1]), float(mass)))
-    free = [float(m) for m in t[schema.MASS].values
-            if bool((t["line_status"].sel({schema.MASS: m}) == 2).any())]
+    free = [
+        float(m)
+        for m in t[schema.MASS].values
+        if bool((t["line_status"].sel({schema.MASS: m}) == 2).any())
+    ]
     # one label per mass at its line end (the highest run's end)
     labels = {}
     for y, m in ends:
@@ -89,15 +100,27 @@ def plot_trendlines(trend, moisture, ax=None, *, corrected=False):
             text = f"0–{_fmt(max(free))} kg"
         else:
             text = f"{_fmt(m)} kg"
-        ax.annotate(text, (pmax, y), xytext=(4, 0), textcoords="offset points",
-                    va="center", fontsize=8)
+        ax.annotate(
+            text, (pmax, y), xytext=(4, 0), textcoords="offset points", va="center", fontsize=8
+        )
     from matplotlib.lines import Line2D
 
-    handles = [Line2D([], [], color=RUN_COLOURS[k % len(RUN_COLOURS)], label=f"run {r}")
-               for k, r in enumerate(t[schema.RUN].values)]
-    handles += [Line2D([], [], ls="", marker=_MARKERS[c][0], color="grey",
-                       markerfacecolor="grey" if _MARKERS[c][1] else "none", label=_MARKERS[c][2])
-                for c in sorted(seen_regimes)]
+    handles = [
+        Line2D([], [], color=RUN_COLOURS[k % len(RUN_COLOURS)], label=f"run {r}")
+        for k, r in enumerate(t[schema.RUN].values)
+    ]
+    handles += [
+        Line2D(
+            [],
+            [],
+            ls="",
+            marker=_MARKERS[c][0],
+            color="grey",
+            markerfacecolor="grey" if _MARKERS[c][1] else "none",
+            label=_MARKERS[c][2],
+        )
+        for c in sorted(seen_regimes)
+    ]
     ax.legend(handles=handles, loc="upper left", fontsize=8)
     ax.set_xlim(float(x.min()), pmax * 1.12)
     ax.set_ylim(bottom=0)
@@ -123,14 +146,26 @@ def plot_initial_states(trend, ax=None):
             b = trend["baseline_rpm"].sel({schema.MOISTURE: m, schema.RUN: run}).values
             if not bool(trend["baseline_valid"].sel({schema.MOISTURE: m, schema.RUN: run})):
                 continue
-            ax.plot(x, np.where(b >= 0, b, np.nan), color=colour, ls=styles[k % len(styles)],
-                    label=f"{_fmt(m)} %, run {run}")
+            ax.plot(
+                x,
+                np.where(b >= 0, b, np.nan),
+                color=colour,
+                ls=styles[k % len(styles)],
+                label=f"{_fmt(m)} %, run {run}",
+            )
     ref = trend["baseline_ref_rpm"].values
     ax.plot(x, np.where(ref >= 0, ref, np.nan), color="black", lw=2.5, label="reference (pooled)")
     rng = trend["baseline_range_rpm"]
     if rng.notnull().any():
-        ax.text(0.98, 0.02, f"spread at {_fmt(x.max())} kPa: {float(rng[-1]):.0f} rpm",
-                transform=ax.transAxes, ha="right", va="bottom", fontsize=8)
+        ax.text(
+            0.98,
+            0.02,
+            f"spread at {_fmt(x.max())} kPa: {float(rng[-1]):.0f} rpm",
+            transform=ax.transAxes,
+            ha="right",
+            va="bottom",
+            fontsize=8,
+        )
     ax.set_ylim(bottom=0)
     ax.set_xlabel(_label(trend[schema.PRESSURE], "pressure"))
     ax.set_ylabel("initial-state rpm (mass 0) [rpm]")
@@ -153,8 +188,11 @@ def plot_rpm_vs_moisture(table, ax=None, masses=None):
     ax = _ax(ax)
     pooled = table["pooled_rpm"]
     if masses is None:
-        masses = [float(m) for m in pooled[schema.MASS].values
-                  if int(pooled.sel({schema.MASS: m}).notnull().sum()) >= 2]
+        masses = [
+            float(m)
+            for m in pooled[schema.MASS].values
+            if int(pooled.sel({schema.MASS: m}).notnull().sum()) >= 2
+        ]
     x = pooled[schema.MOISTURE].values
     for m in masses:
         y = pooled.sel({schema.MASS: m}).values
@@ -162,8 +200,10 @@ def plot_rpm_vs_moisture(table, ax=None, masses=None):
         ax.errorbar(x, y, yerr=np.nan_to_num(e), marker="o", capsize=3, label=f"{_fmt(m)} kg")
     ax.set_xlabel(_label(table[schema.MOISTURE], "moisture"))
     ax.set_ylabel(f"rpm at {_fmt(table.attrs.get('pressure', np.nan))} kPa [rpm]")
-    ax.set_title(f"rpm against moisture content at {_fmt(table.attrs.get('pressure', np.nan))} kPa"
-                 " (mean of runs, bars: between-run sd)")
+    ax.set_title(
+        f"rpm against moisture content at {_fmt(table.attrs.get('pressure', np.nan))} kPa"
+        " (mean of runs, bars: between-run sd)"
+    )
     ax.set_ylim(bottom=0)
     ax.legend(title="added mass", fontsize=8)
     return ax

@@ -15,21 +15,54 @@ HELP = "fit trendlines to processed/experiments.nc (writes processed/trendlines.
 def add_arguments(p):
     from ..fit import FREE_K, MIN_POINTS, R2_MIN
 
-    p.add_argument("--processed", default="processed", metavar="DIR",
-                   help="folder of experiments.nc and the outputs (default processed/)")
-    p.add_argument("--experiments", default=None, metavar="FILE",
-                   help="experiments file (default DIR/experiments.nc)")
-    p.add_argument("--r2-min", type=float, default=R2_MIN, metavar="R2",
-                   help=f"flag lines with R² below this (default {R2_MIN})")
-    p.add_argument("--at", type=float, default=None, metavar="KPA",
-                   help="print rpm per moisture and mass at this gauge pressure [kPa] and "
-                        "write it to DIR/rpm_at_<KPA>kPa.csv")
-    p.add_argument("--free-k", type=float, default=FREE_K, metavar="K",
-                   help=f"free-rotation tolerance in standard deviations (default {FREE_K:g})")
-    p.add_argument("--min-points", type=int, default=MIN_POINTS, metavar="N",
-                   help=f"fewest pressure steps of a line (default {MIN_POINTS})")
-    p.add_argument("--report", action="append", default=[], metavar="M,MASS,RUN",
-                   help="print the full statsmodels report of one line (repeatable)")
+    p.add_argument(
+        "--processed",
+        default="processed",
+        metavar="DIR",
+        help="folder of experiments.nc and the outputs (default processed/)",
+    )
+    p.add_argument(
+        "--experiments",
+        default=None,
+        metavar="FILE",
+        help="experiments file (default DIR/experiments.nc)",
+    )
+    p.add_argument(
+        "--r2-min",
+        type=float,
+        default=R2_MIN,
+        metavar="R2",
+        help=f"flag lines with R² below this (default {R2_MIN})",
+    )
+    p.add_argument(
+        "--at",
+        type=float,
+        default=None,
+        metavar="KPA",
+        help="print rpm per moisture and mass at this gauge pressure [kPa] and "
+        "write it to DIR/rpm_at_<KPA>kPa.csv",
+    )
+    p.add_argument(
+        "--free-k",
+        type=float,
+        default=FREE_K,
+        metavar="K",
+        help=f"free-rotation tolerance in standard deviations (default {FREE_K:g})",
+    )
+    p.add_argument(
+        "--min-points",
+        type=int,
+        default=MIN_POINTS,
+        metavar="N",
+        help=f"fewest pressure steps of a line (default {MIN_POINTS})",
+    )
+    p.add_argument(
+        "--report",
+        action="append",
+        default=[],
+        metavar="M,MASS,RUN",
+        help="print the full statsmodels report of one line (repeatable)",
+    )
     p.add_argument("--no-figures", action="store_true", help="do not draw the figures")
 
 
@@ -63,7 +96,8 @@ def _table_csv(tab) -> str:
         "rpm is the mean over runs, rpm_sd the between-run sd, runs the runs with a value; "
         "regime_run<N> is each run's regime at that pressure.",
         "moisture_percent,mass_kg,rpm,rpm_sd,runs,"
-        + ",".join(f"rpm_run{r}" for r in tab["run"].values) + ","
+        + ",".join(f"rpm_run{r}" for r in tab["run"].values)
+        + ","
         + ",".join(f"regime_run{r}" for r in tab["run"].values),
     ]
 
@@ -78,7 +112,9 @@ def _table_csv(tab) -> str:
             lines.append(
                 f"{float(m):g},{float(a):g},{f(float(s['pooled_rpm']))},"
                 f"{f(float(s['pooled_rpm_sd']))},{int(s['n_runs'])},"
-                + ",".join(runs) + "," + ",".join(regs)
+                + ",".join(runs)
+                + ","
+                + ",".join(regs)
             )
     return "\n".join(lines) + "\n"
 
@@ -123,7 +159,10 @@ def write_figures(trend, figdir: Path, at: float | None = None) -> list[Path]:
 
     for m in trend["moisture"].values:
         save(plot.plot_trendlines(trend, m), f"trendlines_{float(m):g}pct.png")
-        save(plot.plot_trendlines(trend, m, corrected=True), f"trendlines_{float(m):g}pct_corrected.png")
+        save(
+            plot.plot_trendlines(trend, m, corrected=True),
+            f"trendlines_{float(m):g}pct_corrected.png",
+        )
     save(plot.plot_initial_states(trend), "initial_states.png")
     p = at if at is not None else float(trend["pressure"].max())
     save(plot.plot_rpm_vs_moisture(rpm_at(trend, p)), f"rpm_vs_moisture_{p:g}kPa.png")

@@ -108,12 +108,16 @@ def fit_trendlines(
     masses = ds[schema.MASS].values.astype(float)
     i0 = np.flatnonzero(masses == 0)
     if i0.size == 0:
-        raise InputError("no mass 0 (initial state) steps: the baseline needs them",
-                         value=list(masses))
+        raise InputError(
+            "no mass 0 (initial state) steps: the baseline needs them", value=list(masses)
+        )
     i0 = int(i0[0])
     x = ds[schema.PRESSURE].values.astype(float)
-    y = ds["rpm"].transpose(schema.MOISTURE, schema.MASS, schema.RUN, schema.PRESSURE,
-                            schema.REPEAT).values.astype(float)
+    y = (
+        ds["rpm"]
+        .transpose(schema.MOISTURE, schema.MASS, schema.RUN, schema.PRESSURE, schema.REPEAT)
+        .values.astype(float)
+    )
     M, A, R, P, _ = y.shape
     if "pressure_error" in ds:
         pe = ds["pressure_error"].transpose(schema.MOISTURE, schema.RUN).values.astype(float)
@@ -134,16 +138,19 @@ def fit_trendlines(
     base = ols_lines(x, step_stats(y[:, i0], turn_read[:, i0]), min_steps=min_points)
     a0, b0 = base["intercept"], base["slope"]  # (M, R)
     B = a0[..., None] + b0[..., None] * x  # (M, R, P)
-    varB = line_value_var(x, base["var_intercept"][..., None], base["var_slope"][..., None],
-                          base["cov"][..., None])
+    varB = line_value_var(
+        x, base["var_intercept"][..., None], base["var_slope"][..., None], base["cov"][..., None]
+    )
     # statistical: k sd of (step mean - fitted line); physical: the bounded gauge
     # error moves a step by at most |b0| * pressure_error, plus k sd of noise
     with np.errstate(invalid="ignore", divide="ignore"):
         noise = base["within_sd"][:, None, :, None] ** 2 / st_turn.n  # (M, A, R, P)
     tol_stat = free_k * np.sqrt(base["resid_sd"][..., None] ** 2 + varB)  # (M, R, P)
-    tol = np.fmax(tol_stat[:, None],
-                  (np.abs(b0) * pe)[:, None, :, None]
-                  + free_k * np.sqrt(varB[:, None] + np.nan_to_num(noise)))  # (M, A, R, P)
+    tol = np.fmax(
+        tol_stat[:, None],
+        (np.abs(b0) * pe)[:, None, :, None]
+        + free_k * np.sqrt(varB[:, None] + np.nan_to_num(noise)),
+    )  # (M, A, R, P)
     with np.errstate(invalid="ignore"):
         cand = turning & (np.abs(st_turn.mean - B[:, None]) <= tol)
     off = turning & ~cand
@@ -162,8 +169,8 @@ def fit_trendlines(
     # --- the lines ---------------------------------------------------------
     use = turn_read & (contact | initial)[..., None]
     st = step_stats(y, use)
-    ols = ols_lines(x, st, min_steps=min_points)
     sx = pe * UNIFORM_SD  # (M, R)
+    ols = ols_lines(x, st, min_steps=min_points, sigma_x=sx[:, None, :])
     york = york_lines(x, st, sx[:, None, :], min_steps=min_points)
 
     status = np.full((M, A, R), S.OK, np.int8)
@@ -273,6 +280,7 @@ def fit_trendlines(
         "n_readings": (dims_l, ols["n_readings"].astype(np.int32)),
         "n_steps": (dims_l, ols["n_steps"].astype(np.int32)),
         "resid_sd": (dims_l, ols["resid_sd"]),
+        "step_scale": (dims_l, ols["scale"]),
         "within_sd": (dims_l, ols["within_sd"]),
         "line_status": (dims_l, status),
         "r2_low": (dims_l, r2_low.astype(np.int8)),
@@ -338,7 +346,9 @@ def fit_trendlines(
     schema.annotate(out, S.TRENDLINES_ALL)
     for name, var in schema.EXPERIMENTS.items():
         if name in out and name != "rpm":
-            out[name].attrs.update({"long_name": var.long_name}, **({"units": var.units} if var.units else {}))
+            out[name].attrs.update(
+                {"long_name": var.long_name}, **({"units": var.units} if var.units else {})
+            )
     out["regime"].attrs.update(
         flag_values=np.array(list(S.REGIME_MEANINGS), np.int8),
         flag_meanings=" ".join(S.REGIME_MEANINGS.values()),
@@ -363,7 +373,9 @@ def fit_trendlines(
             "see slope_se; slope_se_iid takes readings as independent); York (2004) "
             "errors-in-variables line on the step means, pressure sd = pressure_error/sqrt(3)"
         ),
-        baseline_correction="rpm - baseline_run(p) + baseline_ref(p); baseline_ref = mean of valid mass-0 lines",
+        baseline_correction=(
+            "rpm - baseline_run(p) + baseline_ref(p); baseline_ref = mean of valid mass-0 lines"
+        ),
     )
     n_ok = int(okl.sum())
     log.info("fitted %d of %d lines (%d below R2 %.3f)", n_ok, okl.size, int(r2_low.sum()), r2_min)

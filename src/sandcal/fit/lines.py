@@ -56,7 +56,7 @@ def step_stats(y, use):
     return StepStats(n, mean, ssw)
 
 
-def ols_lines(x, st: StepStats, *, min_steps: int = 3):
+def ols_lines(x, st: StepStats, *, min_steps: int = 3, sigma_x=None):
     """Ordinary least squares ``y = a + b x`` on every used reading, per line.
 
     Parameters
@@ -67,6 +67,11 @@ def ols_lines(x, st: StepStats, *, min_steps: int = 3):
         Per-step sums of the used readings.
     min_steps : int
         Lines with fewer distinct pressure steps get NaN estimates.
+    sigma_x : ndarray or float, optional
+        Standard uncertainty of a pressure reading [kPa], broadcastable to the
+        line axes. When given, the step-level residual variance is never taken
+        below what this reading error and the repeat scatter alone would give
+        (see Notes).
 
     Returns
     -------
@@ -106,6 +111,12 @@ def ols_lines(x, st: StepStats, *, min_steps: int = 3):
 
     which is statsmodels' WLS on the step means with weights :math:`n_i`
     (exactly so), with :math:`K` steps and :math:`N` readings.
+
+    With few steps (3 or 4) :math:`s^2` is itself very uncertain and can come
+    out far too small. With ``sigma_x`` the scale used (``scale``) is
+    :math:`\\max(s^2, \\overline{n_i (b^2 \\sigma_x^2 + s_w^2/n_i)})`: a step mean
+    scatters at least by the slope times the pressure reading error plus the
+    repeat scatter :math:`s_w`. ``scale_resid`` is :math:`s^2` itself.
     """
     n = st.n
     x = np.broadcast_to(np.asarray(x, float), n.shape)
@@ -135,9 +146,19 @@ def ols_lines(x, st: StepStats, *, min_steps: int = 3):
         inv_c = -xm / sxx
         resid_sd = np.sqrt(s2 * K / N)
         within_sd = np.sqrt(ssw / (N - K))
+        s2_resid = s2
+        if sigma_x is not None:
+            sw2 = np.where(np.isfinite(within_sd), within_sd**2, 0.0)
+            vx = np.broadcast_to(np.asarray(sigma_x, float) ** 2, K.shape)
+            floor = (
+                np.where(has, n * (b * b * vx)[..., None] + sw2[..., None], 0.0).sum(axis=-1) / K
+            )
+            s2 = np.fmax(s2, floor)
     bad = (K < max(min_steps, 3)) | ~(sxx > 0)
     with np.errstate(invalid="ignore"):
         out = _ols_out(a, b, s2, s2_iid, inv_a, inv_b, inv_c, r2, resid_sd, within_sd)
+        out["scale"] = s2
+        out["scale_resid"] = s2_resid
     for k in out:
         out[k] = np.where(bad, np.nan, out[k])
     out["n_readings"] = N.astype(int)
@@ -264,9 +285,9 @@ def york_lines(
         out = {
             "intercept": a,
             "slope": b,
-            "var_intercept": var_a * chi2r,
-            "var_slope": var_b * chi2r,
-            "cov": cov * chi2r,
+            "var_intercept": var_a * np.fmax(chi2r, 1.0),
+            "var_slope": var_b * np.fmax(chi2r, 1.0),
+            "cov": cov * np.fmax(chi2r, 1.0),
             "chi2_reduced": chi2r,
         }
     bad = K < max(min_steps, 3)

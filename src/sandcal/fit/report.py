@@ -22,7 +22,8 @@ class LineReport:
         OLS on every used reading (readings taken independent; matches
         ``slope_se_iid``).
     steps : statsmodels RegressionResults
-        WLS on the step means, weights = readings per step (matches ``slope_se``).
+        WLS on the step means, weights = readings per step, with the stored
+        ``step_scale`` as its fixed scale (matches ``slope_se``).
     pressure, rpm : ndarray
         The used readings [kPa], [1/min].
     """
@@ -81,7 +82,13 @@ def line_report(trend: xr.Dataset, moisture: float, mass: float, run: int) -> Li
     ols = sm.OLS(yy, sm.add_constant(xx)).fit()
     n = use.sum(axis=1)[steps]
     ym = np.array([y[i][use[i]].mean() for i in np.flatnonzero(steps)])
-    wls = sm.WLS(ym, sm.add_constant(x[steps]), weights=n).fit()
+    wls = sm.WLS(ym, sm.add_constant(x[steps]), weights=n)
+    scale = float(trend["step_scale"].sel(key)) if "step_scale" in trend else np.nan
+    wls = (
+        wls.fit(cov_type="fixed scale", cov_kwds={"scale": scale})
+        if np.isfinite(scale)
+        else wls.fit()
+    )
     return LineReport(key, ols, wls, xx, yy)
 
 
@@ -96,17 +103,25 @@ def summary(trend: xr.Dataset) -> str:
     r2_min = float(trend.attrs.get("r2_min", np.nan))
     low = trend["r2_low"].astype(bool)
     lines.append(f"R2 below {r2_min:g}: {int(low.sum())} line(s)")
-    for m, a, r in zip(*[trend[d].values[i] for d, i in zip(schema.LINE_DIMS,
-                                                           np.nonzero(low.values), strict=True)],
-                       strict=True):
+    for m, a, r in zip(
+        *[
+            trend[d].values[i]
+            for d, i in zip(schema.LINE_DIMS, np.nonzero(low.values), strict=True)
+        ],
+        strict=True,
+    ):
         r2 = float(trend["r2"].sel(moisture=m, mass=a, run=r))
         lines.append(f"  moisture {m:g} %, mass {a:g} kg, run {r}: R2 = {r2:.3f}")
     few = st == S.TOO_FEW
     if bool(few.any()):
         lines.append("too few contact points (not fitted):")
-        for m, a, r in zip(*[trend[d].values[i] for d, i in zip(schema.LINE_DIMS,
-                                                               np.nonzero(few.values), strict=True)],
-                           strict=True):
+        for m, a, r in zip(
+            *[
+                trend[d].values[i]
+                for d, i in zip(schema.LINE_DIMS, np.nonzero(few.values), strict=True)
+            ],
+            strict=True,
+        ):
             k = int(trend["n_steps"].sel(moisture=m, mass=a, run=r))
             lines.append(f"  moisture {m:g} %, mass {a:g} kg, run {r}: {k} step(s)")
     reg = trend["regime"]

@@ -12,9 +12,20 @@ from ..errors import InputError
 from . import spec as S
 
 _NEEDED = (
-    "slope", "intercept", "slope_se", "intercept_se", "slope_intercept_cov", "line_status",
-    "regime", "resid_sd", "baseline_intercept", "baseline_slope", "baseline_intercept_se",
-    "baseline_slope_se", "baseline_cov", "baseline_valid",
+    "slope",
+    "intercept",
+    "slope_se",
+    "intercept_se",
+    "slope_intercept_cov",
+    "line_status",
+    "regime",
+    "resid_sd",
+    "baseline_intercept",
+    "baseline_slope",
+    "baseline_intercept_se",
+    "baseline_slope_se",
+    "baseline_cov",
+    "baseline_valid",
 )
 
 
@@ -45,9 +56,14 @@ def _regime_at(trend, p):
 def _baselines(trend, p):
     bvalid = trend["baseline_valid"].astype(bool)
     nB = int(bvalid.sum())
-    Br, vBr = _line(trend["baseline_intercept"], trend["baseline_slope"],
-                    trend["baseline_intercept_se"] ** 2, trend["baseline_slope_se"] ** 2,
-                    trend["baseline_cov"], p)
+    Br, vBr = _line(
+        trend["baseline_intercept"],
+        trend["baseline_slope"],
+        trend["baseline_intercept_se"] ** 2,
+        trend["baseline_slope_se"] ** 2,
+        trend["baseline_cov"],
+        p,
+    )
     Br = Br.where(bvalid)
     vBr = vBr.where(bvalid)
     if nB:
@@ -87,7 +103,8 @@ def calibration_targets(trend: xr.Dataset, points) -> xr.Dataset:
 
     .. math::
 
-        \\mathrm{var}\\,L(p) = \\mathrm{var}\\,a + p^2\\,\\mathrm{var}\\,b + 2p\\,\\mathrm{cov}(a,b),
+        \\mathrm{var}\\,L(p) = \\mathrm{var}\\,a + p^2\\,\\mathrm{var}\\,b
+        + 2p\\,\\mathrm{cov}(a,b),
 
         \\mathrm{var}(\\mathrm{rpm}) = \\mathrm{var}\\,L + (1 - 1/n_B)^2\\,\\mathrm{var}\\,B_r
         + \\frac{1}{n_B^2}\\sum_{k \\ne r}\\mathrm{var}\\,B_k .
@@ -96,7 +113,8 @@ def calibration_targets(trend: xr.Dataset, points) -> xr.Dataset:
 
     A target is a stall (``rpm = 0``) where the readings at the point are a
     stall, where the whole line stalled, or where the corrected line is <= 0
-    there (``rpm_raw``: where the uncorrected line is <= 0); its ``rpm_se`` is the scatter of one step mean about that line
+    there (``rpm_raw``: where the uncorrected line is <= 0); its ``rpm_se`` is
+    the scatter of one step mean about that line
     (``resid_sd``; the run's initial-state scatter where the line has none).
     Where the readings at the point are free rotation (the sand pushed aside,
     or dried), the contact line does not describe the point: ``valid`` is
@@ -129,8 +147,13 @@ def calibration_targets(trend: xr.Dataset, points) -> xr.Dataset:
     valid = stall | (okl & ~meas_free & corr.notnull())
 
     sd_line = trend["resid_sd"]
-    sd_base = trend["resid_sd"].sel({schema.MASS: trend[schema.MASS].values[np.argmax(is0.values)]},
-                                    drop=True) if bool(is0.any()) else sd_line.median()
+    sd_base = (
+        trend["resid_sd"].sel(
+            {schema.MASS: trend[schema.MASS].values[np.argmax(is0.values)]}, drop=True
+        )
+        if bool(is0.any())
+        else sd_line.median()
+    )
     sd_all = float(sd_line.median(skipna=True)) if bool(sd_line.notnull().any()) else np.nan
     se_stall = sd_line.fillna(sd_base).fillna(sd_all)
 
@@ -158,7 +181,8 @@ def calibration_targets(trend: xr.Dataset, points) -> xr.Dataset:
             "rpm_raw_se": rpm_raw_se.transpose(*dims4),
             "pooled_rpm": pooled.where(n > 0).transpose(schema.MOISTURE, schema.MASS, "point"),
             "pooled_rpm_se": pooled_se.transpose(schema.MOISTURE, schema.MASS, "point"),
-            "pooled_rpm_raw": rpm_raw.mean(schema.RUN, skipna=True).where(n > 0)
+            "pooled_rpm_raw": rpm_raw.mean(schema.RUN, skipna=True)
+            .where(n > 0)
             .transpose(schema.MOISTURE, schema.MASS, "point"),
             "baseline_rpm": Br.transpose(*dimsb),
             "baseline_rpm_se": np.sqrt(vBr).transpose(*dimsb),
@@ -172,8 +196,14 @@ def calibration_targets(trend: xr.Dataset, points) -> xr.Dataset:
         }
     )
     out = out.drop_vars([c for c in out.coords if c not in (*schema.LINE_DIMS, "point")])
-    schema.annotate(out, {**S.TARGETS, "r2": schema.TRENDLINES["r2"],
-                          "line_status": S.TRENDLINES_ALL["line_status"]})
+    schema.annotate(
+        out,
+        {
+            **S.TARGETS,
+            "r2": schema.TRENDLINES["r2"],
+            "line_status": S.TRENDLINES_ALL["line_status"],
+        },
+    )
     out["regime"].attrs.update(trend["regime"].attrs)
     out["line_status"].attrs.update(trend["line_status"].attrs)
     return out
@@ -183,8 +213,11 @@ def rpm_at(trend: xr.Dataset, pressure: float) -> xr.Dataset:
     """rpm per moisture and mass at one *pressure* [kPa], as the report's Table 4.
 
     Per run: the uncorrected trendline value (0 where it is <= 0 or the step is
-    a stall), the run's initial-state line where the step, or the whole line,
-    is free rotation. ``pooled_rpm`` is the mean over runs, ``pooled_rpm_sd``
+    a stall), read from the contact line even where the sand dried and the
+    shaft jumped back to free rotation at that pressure (as the report read its
+    Table 4 from the trendlines); the run's initial-state line where the whole
+    line is free rotation. ``regime`` says what was measured at the pressure.
+    ``pooled_rpm`` is the mean over runs, ``pooled_rpm_sd``
     the between-run standard deviation.
 
     Returns
@@ -199,13 +232,16 @@ def rpm_at(trend: xr.Dataset, pressure: float) -> xr.Dataset:
     okl = status == S.OK
     line = trend["intercept"] + trend["slope"] * p
     Br = (trend["baseline_intercept"] + trend["baseline_slope"] * p).where(
-        trend["baseline_valid"].astype(bool))
+        trend["baseline_valid"].astype(bool)
+    )
     reg = _regime_at(trend, _points([p])).isel(point=0, drop=True)
-    free = (reg == S.FREE) | ((status == S.FREE_LINE) & (reg != S.STALLED))
+    free = (status == S.FREE_LINE) & (reg != S.STALLED)
     stall = ((reg == S.STALLED) | (status == S.STALLED_LINE) | (okl & (line <= 0))) & ~free
     val = xr.where(stall, 0.0, xr.where(free, Br, line.where(okl)))
-    kind = xr.where(stall, S.STALLED, xr.where(free, S.FREE, xr.where(okl, S.CONTACT,
-                                                                      S.NO_READING)))
+    kind = xr.where(
+        stall, S.STALLED, xr.where(free, S.FREE, xr.where(okl, S.CONTACT, S.NO_READING))
+    )
+    kind = xr.where(reg == S.FREE, S.FREE, kind)
     kind = xr.where(trend[schema.MASS] == 0, xr.where(stall, S.STALLED, S.INITIAL), kind)
     kind = kind.where(val.notnull(), S.NO_READING).astype(np.int8)
     with warnings.catch_warnings():
