@@ -316,7 +316,7 @@ def experiments_dataset(logs: list[SessionLog], *, command: str = "sandcal.inges
         r, tt = session_block(a, coords[S.MASS], coords[S.PRESSURE], n_rep)
         rpm[i, :, :, j, :] = r
         t[i, :, :, j, :] = tt
-    ds = session_table(logs, coords)
+    ds = session_table(logs, coords, folder_names={lg.folder: lg.folder.name for lg in logs})
     ds["rpm"] = (S.EXPERIMENT_DIMS, rpm)
     ds["reading_time"] = (S.EXPERIMENT_DIMS, t)
     ds = ds.assign_coords({S.REPEAT: (S.REPEAT, np.arange(1, n_rep + 1))})
@@ -432,7 +432,7 @@ def ingest_folder(
     check_unique_sessions(logs)
     coords = campaign_coords(logs)
     names = {lg.folder: lg.folder.relative_to(raw_dir).as_posix() for lg in logs}
-    table = session_table(logs, coords)
+    table = session_table(logs, coords, folder_names=names)
     summary = IngestSummary(expected_repeats=expected_repeats)
     mass_c, pres_c = coords[S.MASS], coords[S.PRESSURE]
 
