@@ -149,3 +149,9 @@ def test_config_file(tmp_path):
     p.write_text("[impeller\n")
     with pytest.raises(InputError, match="not valid TOML"):
         resolve("smoke", p)
+
+
+def test_run_shorter_than_the_transient_is_not_steady_but_has_a_mean():
+    t, y = _series(lambda t: np.full_like(t, 50.0), t_end=0.3)
+    ss = steady_state(t, y, RULE)
+    assert not ss.steady and ss.mean == 50.0 and ss.n_batches == 0

@@ -23,7 +23,13 @@ Rule
    the difference (or beyond a tolerance too small to matter, which handles
    noise-free runs such as an empty drum or a stalled paddle).
 4. The steady speed is the mean of the last ``2W`` batches, its standard
-   error their standard deviation over ``sqrt(2W)``.
+   error their standard deviation over ``sqrt(2W)``. A run too short for a
+   single batch after the transient reports the mean of its last quarter
+   (not steady).
+
+Checking after every batch is a sequential test, so the chance of a false
+"steady" is higher than a single 2-sigma test suggests; ``t_discard``, long
+batches and the minimum time ``t_check`` keep it in check.
 """
 
 from __future__ import annotations
@@ -146,8 +152,13 @@ def steady_state(t: np.ndarray, y: np.ndarray, rule: SteadyRule) -> SteadyState:
     b = batch_means(t, y, rule.t_start, rule.batch)
     ok, diff, tol = window_test(b, rule)
     tail = b[-2 * rule.window :]
-    if tail.size == 0:
-        return SteadyState(False, np.nan, np.nan, 0, diff, tol)
+    if tail.size == 0:  # run shorter than the transient: last quarter of the samples
+        y = np.asarray(y, float)
+        last = y[-max(1, y.size // 4) :] if y.size else y
+        if last.size == 0:
+            return SteadyState(False, np.nan, np.nan, 0, diff, tol)
+        se = last.std(ddof=1) / np.sqrt(last.size) if last.size > 1 else np.nan
+        return SteadyState(False, float(last.mean()), float(se), 0, diff, tol)
     se = tail.std(ddof=1) / np.sqrt(tail.size) if tail.size > 1 else np.nan
     return SteadyState(ok, float(tail.mean()), float(se), int(b.size), diff, tol)
 
