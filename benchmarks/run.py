@@ -20,8 +20,9 @@ import platform
 import re
 import subprocess
 import sys
+import tempfile
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
@@ -46,13 +47,17 @@ class Figure:
     ok: object = None  # callable(value) -> bool, or None where there is no goal
     fmt: str = "{:,.3g}"
     last: bool = False  # take the last match instead of the first
+    scale: float = 1.0  # multiplies the number found (e.g. s -> min)
+    full_only: bool = False  # measured only without --quick
+    attr: str | None = None  # where to find it in a calibration.nc given by --calibration
 
     def find(self, output: str) -> float | None:
         for pat in self.patterns:
             hits = list(re.finditer(pat, output, re.IGNORECASE | re.MULTILINE))
             if hits:
                 m = hits[-1] if self.last else hits[0]
-                return parse_number(m.group(1), (m.group(2) or "") if m.lastindex >= 2 else "")
+                suffix = (m.group(2) or "") if m.lastindex >= 2 else ""
+                return parse_number(m.group(1), suffix) * self.scale
         return None
 
 
@@ -63,6 +68,10 @@ class Bench:
     figures: list[Figure]
     quick_args: list[str] = field(default_factory=lambda: ["--quick"])
     timeout_s: float = 3600
+    full_args: list[str] = field(default_factory=list)
+    # full run only: make processed/trendlines.nc from the bundled raw/ in a scratch
+    # folder and run the script there (the LAMMPS calibration reads it from cwd)
+    needs_trendlines: bool = False
 
 
 def _ge(goal):
@@ -84,11 +93,19 @@ BENCHES = [
                 "readings/s",
                 "≥ 1 M readings/s",
                 _ge(1e6),
+                fmt="{:,.0f}",
             ),
             Figure(
-                "ingest, peak memory",
-                [rf"peak[^\n]*?{_NUM}\s*MB", rf"peak[^\n]*?{_NUM}\s*MiB"],
+                "ingest, peak memory (tracemalloc)",
+                [rf"peak memory[^\n]*?:\s*{_NUM}\s*MB", rf"peak[^\n]*?{_NUM}\s*MB"],
                 "MB",
+                fmt="{:,.0f}",
+            ),
+            Figure(
+                "ingest, size of the dense arrays",
+                [rf"dense arrays[^\n]*:\s*{_NUM}\s*MB"],
+                "MB",
+                fmt="{:,.0f}",
             ),
         ],
     ),
@@ -98,18 +115,23 @@ BENCHES = [
         [
             Figure(
                 "fit, OLS",
-                [rf"OLS[^\n]*?{_NUM}\s*lines\s*/\s*s", rf"{_NUM}\s*lines\s*/\s*s[^\n]*OLS"],
+                [
+                    rf"OLS[^\n]*?{_NUM}\s*lines\s*/\s*s",
+                    rf"{_NUM}\s*lines\s*/\s*s[^\n]*OLS",
+                ],
                 "lines/s",
                 "≥ 100k lines/s",
                 _ge(1e5),
+                fmt="{:,.0f}",
             ),
             Figure(
-                "fit, errors-in-variables",
+                "fit, errors-in-variables (York)",
                 [
                     rf"(?:ODR|York|EIV)[^\n]*?{_NUM}\s*lines\s*/\s*s",
                     rf"{_NUM}\s*lines\s*/\s*s[^\n]*(?:ODR|York|EIV)",
                 ],
                 "lines/s",
+                fmt="{:,.0f}",
             ),
         ],
     ),
@@ -119,7 +141,7 @@ BENCHES = [
         [
             Figure(
                 "overhead vs bare `lmp`",
-                [rf"overhead[^\n]*?{_NUM}\s*(?:x|×)?", rf"ratio[^\n]*?{_NUM}"],
+                [rf"overhead ratio[^\n]*?:\s*{_NUM}", rf"overhead[^\n]*?{_NUM}\s*(?:x|×)"],
                 "×",
                 "≤ 1.05×",
                 _le(1.05),
@@ -127,13 +149,33 @@ BENCHES = [
             ),
             Figure(
                 "atom-steps/s, 1 MPI rank",
-                [rf"1 rank[^\n]*?{_NUM}\s*atom-steps", rf"np\s*=?\s*1[^\n]*?{_NUM}\s*atom-steps"],
+                [rf"^1 rank:\s*{_NUM}\s*atom-steps", rf"1 rank[^\n]*?{_NUM}\s*atom-steps"],
                 "atom-steps/s",
+                fmt="{:,.0f}",
             ),
             Figure(
                 "atom-steps/s, 2 MPI ranks",
-                [rf"2 ranks[^\n]*?{_NUM}\s*atom-steps", rf"np\s*=?\s*2[^\n]*?{_NUM}\s*atom-steps"],
+                [rf"^2 ranks:\s*{_NUM}\s*atom-steps", rf"2 ranks[^\n]*?{_NUM}\s*atom-steps"],
                 "atom-steps/s",
+                fmt="{:,.0f}",
+            ),
+            Figure(
+                "`fast` preset, 10 kg: wall time per simulated second",
+                [rf"preset fast:\s*{_NUM}\s*s wall"],
+                "s",
+                fmt="{:,.1f}",
+            ),
+            Figure(
+                "`smoke` preset, 10 kg: wall time per simulated second",
+                [rf"preset smoke:\s*{_NUM}\s*s wall"],
+                "s",
+                fmt="{:,.1f}",
+            ),
+            Figure(
+                "`report` preset, 10 kg: wall time per simulated second (extrapolated)",
+                [rf"preset report:\s*{_NUM}\s*s wall"],
+                "s",
+                fmt="{:,.0f}",
             ),
         ],
     ),
@@ -142,23 +184,41 @@ BENCHES = [
         "bench_calibrate.py",
         [
             Figure(
-                "DEM runs per calibration",
-                [rf"DEM runs[^\n]*?{_NUM}", rf"{_NUM}\s*DEM runs", rf"runs[^\n]*?{_NUM}"],
+                "DEM runs per calibration (stand-in, worst of the seeds)",
+                [r"stand-in: runs \d+\s*-\s*(\d+)", r"stand-in: runs (\d+)"],
                 "runs",
                 "≤ 40",
                 _le(40),
                 fmt="{:.0f}",
             ),
             Figure(
+                "DEM runs per calibration (LAMMPS, `fast` preset)",
+                [r"DEM runs: \d+ new, \d+ from the cache, (\d+) used"],
+                "runs",
+                "≤ 40",
+                _le(40),
+                fmt="{:.0f}",
+                last=True,
+                full_only=True,
+                attr="n_simulations_used",
+            ),
+            Figure(
                 "fast calibration, wall time",
-                [rf"wall[^\n]*?{_NUM}\s*min", rf"{_NUM}\s*min"],
+                [r"LAMMPS fast: exit 0, wall (\d+(?:\.\d+)?) s"],
                 "min",
                 "≤ 30 min on 2 cores",
                 _le(30),
                 fmt="{:.1f}",
+                scale=1 / 60,
+                full_only=True,
+                attr="calibration_wall_s",
             ),
         ],
-        timeout_s=3 * 3600,
+        # without --quick the LAMMPS calibration on the bundled data runs too
+        full_args=["--preset", "fast"],
+        needs_trendlines=True,
+        quick_args=["--seeds", "3"],
+        timeout_s=2 * 3600,
     ),
 ]
 
@@ -170,6 +230,8 @@ class Outcome:
     output: str = ""
     wall_s: float = 0.0
     values: dict = field(default_factory=dict)
+    quick: bool = False
+    sources: dict = field(default_factory=dict)  # figure -> where it came from, if not the run
 
 
 def run_bench(bench: Bench, *, quick: bool, python: str = sys.executable) -> Outcome:
@@ -177,25 +239,58 @@ def run_bench(bench: Bench, *, quick: bool, python: str = sys.executable) -> Out
     script = HERE / bench.script
     if not script.is_file():
         return Outcome(bench, "missing", f"{script.name} does not exist yet")
-    cmd = [python, str(script), *(bench.quick_args if quick else [])]
+    cmd = [python, str(script), *(bench.quick_args if quick else bench.full_args)]
     env = dict(os.environ, SANDCAL_NO_PROGRESS="1", MPLBACKEND="Agg")
+    cwd = HERE.parent
+    if bench.needs_trendlines and not quick:
+        cwd = Path(tempfile.mkdtemp(prefix=f"sandcal-bench-{bench.name}-"))
+        for step in (["ingest", str(HERE.parent / "raw")], ["fit", "--no-figures"]):
+            subprocess.run(
+                [python, "-m", "sandcal", *step, "--processed", str(cwd / "processed")],
+                capture_output=True,
+                text=True,
+                env=env,
+                cwd=cwd,
+                check=True,
+            )
     t0 = time.perf_counter()
     try:
         res = subprocess.run(
-            cmd, capture_output=True, text=True, timeout=bench.timeout_s, env=env, cwd=HERE.parent
+            cmd, capture_output=True, text=True, timeout=bench.timeout_s, env=env, cwd=cwd
         )
     except subprocess.TimeoutExpired as exc:
         out = (exc.stdout or b"").decode() if isinstance(exc.stdout, bytes) else exc.stdout or ""
         return Outcome(bench, "timeout", out, time.perf_counter() - t0)
     if quick and res.returncode == 2 and "unrecognized arguments" in res.stderr:
-        return run_bench(
-            Bench(bench.name, bench.script, bench.figures, [], bench.timeout_s), quick=False
-        )
+        # the script has no shortened mode: run it as it is
+        return run_bench(replace(bench, quick_args=[], full_args=[]), quick=True)
     wall = time.perf_counter() - t0
     output = res.stdout + ("\n" + res.stderr if res.stderr.strip() else "")
     status = "ok" if res.returncode == 0 else f"failed (exit {res.returncode})"
     values = {f.name: f.find(res.stdout) for f in bench.figures}
-    return Outcome(bench, status, output, wall, values)
+    return Outcome(bench, status, output, wall, values, quick)
+
+
+def fill_from_calibration(o: Outcome, path: Path) -> None:
+    """Take the figures the run did not measure from a finished calibration.nc."""
+    import json
+
+    import xarray as xr
+
+    with xr.open_dataset(path) as ds:
+        attrs = dict(ds.attrs)
+    ident = json.loads(attrs.get("simulator_identity", "{}"))
+    if ident.get("simulator") != "sandcal.dem":
+        print(f"  {path}: not a LAMMPS calibration ({ident.get('simulator')}); not used")
+        return
+    when = attrs.get("created") or dt.datetime.fromtimestamp(path.stat().st_mtime, dt.UTC)
+    for f in o.bench.figures:
+        if f.attr and o.values.get(f.name) is None and f.attr in attrs:
+            scale = f.scale if f.attr.endswith("_s") else 1.0
+            o.values[f.name] = float(attrs[f.attr]) * scale
+            o.sources[f.name] = (
+                f"from {path.name} of {str(when)[:16]}, preset {ident.get('preset')}"
+            )
 
 
 def machine() -> dict[str, str]:
@@ -215,6 +310,12 @@ def machine() -> dict[str, str]:
     except PackageNotFoundError:
         lammps = "not installed"
     try:
+        from sandcal.dem import engine
+
+        lammps += f" ({engine.lammps_version()})"
+    except Exception:  # noqa: BLE001 - the table still gets written
+        pass
+    try:
         sandcal = version("sandcal")
     except PackageNotFoundError:
         sandcal = "not installed"
@@ -227,7 +328,7 @@ def machine() -> dict[str, str]:
         "CPU count": f"{os.cpu_count()} (usable by this process: {usable})",
         "OS": f"{platform.system()} {platform.release()}",
         "Python": platform.python_version(),
-        "LAMMPS (PyPI wheel)": lammps,
+        "LAMMPS (PyPI wheel, executable's version line)": lammps,
         "sandcal": sandcal,
     }
 
@@ -239,10 +340,17 @@ def rows(outcomes: list[Outcome]) -> list[tuple[str, str, str, str]]:
         for f in o.bench.figures:
             v = o.values.get(f.name)
             if v is None:
-                measured = "not run" if o.status == "missing" else f"not found ({o.status})"
+                if o.status == "missing":
+                    measured = "not run (no script)"
+                elif f.full_only and o.quick:
+                    measured = "not run (--quick)"
+                else:
+                    measured = f"not found in the output ({o.status})"
                 met = ""
             else:
                 measured = f"{f.fmt.format(v)} {f.unit}"
+                if f.name in o.sources:
+                    measured += f" ({o.sources[f.name]})"
                 met = "" if f.ok is None else ("yes" if f.ok(v) else "**no**")
             out.append((f.name, measured, f.goal or "–", met))
     return out
@@ -301,6 +409,14 @@ def main(argv=None) -> int:
         "nothing is written unless this is given)",
     )
     ap.add_argument("--no-write", action="store_true", help="print the table only")
+    ap.add_argument(
+        "--calibration",
+        default=None,
+        metavar="FILE",
+        help="a calibration.nc made by `sandcal calibrate --preset fast`: the LAMMPS "
+        "calibration's runs and wall time are read from it where the benchmark did not "
+        "run that calibration (e.g. with --quick)",
+    )
     ap.add_argument("--note", default="", help="a paragraph added under the machine")
     args = ap.parse_args(argv)
 
@@ -312,6 +428,8 @@ def main(argv=None) -> int:
         print(f"  {o.status} in {o.wall_s:.0f} s", flush=True)
         if o.status != "ok" and o.output:
             print("  " + "\n  ".join(o.output.strip().splitlines()[-5:]), flush=True)
+        if b.name == "calibrate" and args.calibration:
+            fill_from_calibration(o, Path(args.calibration))
         outcomes.append(o)
     print()
     print(table(rows(outcomes)))
