@@ -81,27 +81,24 @@ def plot_trendlines(trend, moisture, ax=None, *, corrected=False):
             shown = np.where(line >= 0, line, np.nan)
             if np.isfinite(shown).any():
                 ax.plot(x, shown, color=colour, lw=1.2)
-                ends.append((float(shown[np.isfinite(shown)][-1]), float(mass)))
+                ends.append((float(shown[np.isfinite(shown)][-1]), float(mass), colour))
     free = [
         float(m)
         for m in t[schema.MASS].values
         if bool((t["line_status"].sel({schema.MASS: m}) == 2).any())
     ]
-    # one label per mass at its line end (the highest run's end)
-    labels = {}
-    for y, m in ends:
-        labels[m] = max(y, labels.get(m, -np.inf))
-    if free:
-        top = labels.pop(0.0, None) if 0.0 in labels else None
-        if top is not None:
-            labels[("free", 0.0)] = top
-    for m, y in sorted(labels.items(), key=lambda kv: kv[1]):
-        if isinstance(m, tuple):
-            text = f"0–{_fmt(max(free))} kg"
-        else:
-            text = f"{_fmt(m)} kg"
+    # each run's line labelled with its mass at its end, in the run's colour; the
+    # initial state carries the free-rotation masses that turn on it
+    for y, m, colour in ends:
+        text = f"0–{_fmt(max(free))} kg" if (m == 0 and free) else f"{_fmt(m)} kg"
         ax.annotate(
-            text, (pmax, y), xytext=(4, 0), textcoords="offset points", va="center", fontsize=8
+            text,
+            (pmax, y),
+            xytext=(4, 0),
+            textcoords="offset points",
+            va="center",
+            fontsize=7,
+            color=colour,
         )
     from matplotlib.lines import Line2D
 
@@ -174,7 +171,7 @@ def plot_initial_states(trend, ax=None):
     return ax
 
 
-def plot_rpm_vs_moisture(table, ax=None, masses=None):
+def plot_rpm_vs_moisture(table, ax=None, masses=None, *, corrected=True):
     """rpm against moisture content at fixed masses, from :func:`sandcal.fit.rpm_at`.
 
     Parameters
@@ -182,27 +179,33 @@ def plot_rpm_vs_moisture(table, ax=None, masses=None):
     table : xarray.Dataset
         ``rpm_at(trend, pressure)``.
     masses : sequence of float, optional
-        Masses to draw [kg]; default every mass with a value at two or more
-        moisture contents.
+        Masses to draw [kg]; default the initial state (0 kg) and every mass in
+        contact with the sand at two or more moisture contents.
+    corrected : bool
+        Draw the baseline-corrected values (default) or the values as read.
     """
     ax = _ax(ax)
-    pooled = table["pooled_rpm"]
+    name = "pooled_rpm_corrected" if corrected else "pooled_rpm"
+    pooled = table[name]
+    sd = table[name + "_sd"]
     if masses is None:
+        contact = (table["regime"] == 2).any(schema.RUN)
         masses = [
             float(m)
             for m in pooled[schema.MASS].values
-            if int(pooled.sel({schema.MASS: m}).notnull().sum()) >= 2
+            if float(m) == 0 or int(contact.sel({schema.MASS: m}).sum()) >= 2
         ]
     x = pooled[schema.MOISTURE].values
     for m in masses:
         y = pooled.sel({schema.MASS: m}).values
-        e = table["pooled_rpm_sd"].sel({schema.MASS: m}).values
+        e = sd.sel({schema.MASS: m}).values
         ax.errorbar(x, y, yerr=np.nan_to_num(e), marker="o", capsize=3, label=f"{_fmt(m)} kg")
+    p = _fmt(table.attrs.get("pressure", np.nan))
+    what = "corrected to the reference initial state" if corrected else "as read"
     ax.set_xlabel(_label(table[schema.MOISTURE], "moisture"))
-    ax.set_ylabel(f"rpm at {_fmt(table.attrs.get('pressure', np.nan))} kPa [rpm]")
+    ax.set_ylabel(f"rpm at {p} kPa [rpm]")
     ax.set_title(
-        f"rpm against moisture content at {_fmt(table.attrs.get('pressure', np.nan))} kPa"
-        " (mean of runs, bars: between-run sd)"
+        f"rpm against moisture content at {p} kPa, {what}\n(mean of runs; bars: between-run sd)"
     )
     ax.set_ylim(bottom=0)
     ax.legend(title="added mass", fontsize=8)

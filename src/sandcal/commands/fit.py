@@ -94,8 +94,9 @@ def _table_csv(tab) -> str:
         f"# sandcal fit --at {tab.attrs['pressure']:g}: rpm per moisture and mass at "
         f"{tab.attrs['pressure']:g} kPa (gauge), from the trendlines of a campaign; "
         "rpm is the mean over runs, rpm_sd the between-run sd, runs the runs with a value; "
+        "rpm_corrected the mean after the initial-state baseline correction; "
         "regime_run<N> is each run's regime at that pressure.",
-        "moisture_percent,mass_kg,rpm,rpm_sd,runs,"
+        "moisture_percent,mass_kg,rpm,rpm_sd,runs,rpm_corrected,"
         + ",".join(f"rpm_run{r}" for r in tab["run"].values)
         + ","
         + ",".join(f"regime_run{r}" for r in tab["run"].values),
@@ -112,9 +113,7 @@ def _table_csv(tab) -> str:
             lines.append(
                 f"{float(m):g},{float(a):g},{f(float(s['pooled_rpm']))},"
                 f"{f(float(s['pooled_rpm_sd']))},{int(s['n_runs'])},"
-                + ",".join(runs)
-                + ","
-                + ",".join(regs)
+                f"{f(float(s['pooled_rpm_corrected']))}," + ",".join(runs) + "," + ",".join(regs)
             )
     return "\n".join(lines) + "\n"
 

@@ -220,11 +220,16 @@ def rpm_at(trend: xr.Dataset, pressure: float) -> xr.Dataset:
     ``pooled_rpm`` is the mean over runs, ``pooled_rpm_sd``
     the between-run standard deviation.
 
+    ``rpm_corrected`` and ``pooled_rpm_corrected`` are the same after the
+    baseline correction (the reference initial state where the line is free).
+
     Returns
     -------
     xarray.Dataset
-        ``rpm``, ``regime`` (moisture, mass, run); ``pooled_rpm``,
-        ``pooled_rpm_sd``, ``n_runs`` (moisture, mass); attr ``pressure``.
+        ``rpm``, ``rpm_corrected``, ``regime`` (moisture, mass, run);
+        ``pooled_rpm``, ``pooled_rpm_sd``, ``pooled_rpm_corrected``,
+        ``pooled_rpm_corrected_sd``, ``n_runs`` (moisture, mass); attr
+        ``pressure``.
     """
     _need(trend)
     p = float(_points([pressure])[0])
@@ -244,10 +249,19 @@ def rpm_at(trend: xr.Dataset, pressure: float) -> xr.Dataset:
     kind = xr.where(reg == S.FREE, S.FREE, kind)
     kind = xr.where(trend[schema.MASS] == 0, xr.where(stall, S.STALLED, S.INITIAL), kind)
     kind = kind.where(val.notnull(), S.NO_READING).astype(np.int8)
+    # the same, corrected to the reference initial state (the day's engine taken out)
+    valid_b = trend["baseline_valid"].astype(bool)
+    nB = int(valid_b.sum())
+    Bref = Br.sum() / nB if nB else np.nan
+    corr = xr.where(trend[schema.MASS] == 0, Bref, line - Br + Bref)
+    val_c = xr.where(stall | (okl & (corr <= 0)), 0.0, xr.where(free, Bref, corr.where(okl)))
+    val_c = val_c.where(val.notnull())
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)
         pooled = val.mean(schema.RUN, skipna=True)
         sd = val.std(schema.RUN, ddof=1, skipna=True)
+        pooled_c = val_c.mean(schema.RUN, skipna=True)
+        sd_c = val_c.std(schema.RUN, ddof=1, skipna=True)
     n = val.notnull().sum(schema.RUN)
     out = xr.Dataset(
         {
@@ -255,6 +269,9 @@ def rpm_at(trend: xr.Dataset, pressure: float) -> xr.Dataset:
             "regime": kind.transpose(*schema.LINE_DIMS),
             "pooled_rpm": pooled,
             "pooled_rpm_sd": sd.where(n >= 2),
+            "rpm_corrected": val_c.transpose(*schema.LINE_DIMS),
+            "pooled_rpm_corrected": pooled_c,
+            "pooled_rpm_corrected_sd": sd_c.where(n >= 2),
             "n_runs": n.astype(np.int32),
         }
     )
@@ -265,6 +282,18 @@ def rpm_at(trend: xr.Dataset, pressure: float) -> xr.Dataset:
     out["pooled_rpm"].attrs = {"units": units, "long_name": f"rpm at {p:g} kPa, mean over runs"}
     out["pooled_rpm_sd"].attrs = {"units": units, "long_name": "between-run standard deviation"}
     out["n_runs"].attrs = {"units": "1", "long_name": "runs with a value"}
+    out["rpm_corrected"].attrs = {
+        "units": units,
+        "long_name": f"rpm of the run at {p:g} kPa, corrected to the reference initial state",
+    }
+    out["pooled_rpm_corrected"].attrs = {
+        "units": units,
+        "long_name": f"corrected rpm at {p:g} kPa, mean over runs",
+    }
+    out["pooled_rpm_corrected_sd"].attrs = {
+        "units": units,
+        "long_name": "between-run standard deviation of the corrected rpm",
+    }
     schema.annotate(out)
     out.attrs["pressure"] = p
     out.attrs["pressure_units"] = "kPa"
