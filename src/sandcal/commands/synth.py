@@ -52,7 +52,7 @@ def run(args) -> int:
 
     tables = read_labdata(args.labdata)
     camp = synth.report_campaign(tables, seed=args.seed)
-    cmd = f"sandcal synth {args.raw} --seed {args.seed} --force"
+    cmd = f"sandcal synth {Path(args.raw).name} --seed {args.seed} --force"
     write_campaign(args.raw, camp.sessions, synth.readme_text(args.seed, cmd), force=args.force)
     print(
         f"wrote {len(camp.sessions)} reconstructed sessions ({camp.n_readings} readings) "
