@@ -186,7 +186,6 @@ def test_6pc_sand_dries_back_to_initial_state(report):
     for s in report.sessions:
         if s.meta.moisture_content != 6.0:
             continue
-        k = int(np.searchsorted(t["run"].values, s.meta.run))
         a = assign_readings(s.steps, s.readings)
         step = np.searchsorted(s.steps.time, a.time, side="right") - 1
         p = s.true_pressure[step]
