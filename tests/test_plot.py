@@ -5,8 +5,8 @@ from __future__ import annotations
 import matplotlib.pyplot as plt  # the Agg backend is set in conftest.py
 import numpy as np
 import pytest
-from _fit_data import make_experiments
 
+from _fit_data import make_experiments
 from sandcal import plot
 from sandcal.fit import fit_trendlines, rpm_at
 
