@@ -44,6 +44,7 @@ log = logging.getLogger(__name__)
 RAD_PER_RPM = 2.0 * math.pi / 60.0
 M_REF = 10.0  # reference mass of the surrogate [kg]
 CED_SCALE = 1.0e4  # CED scale of the surrogate [J/m^3]
+BETA_MIN = -0.01  # lowest relative speed slope of the sand torque [s/rad]
 
 #: The report's calibration (its chapter 5), printed for comparison only.
 REPORT = {
@@ -456,7 +457,9 @@ class Surrogate:
     """Monotone surrogate of the sand torque, fitted to every successful run.
 
     ``T_s(w; m, E) = exp(a0) (m/M_REF)^a1 (1 + g E/CED_SCALE) (1 + beta w) * k[group, m]``
-    with ``a1, g, beta >= 0``; ``k`` is the mean ratio of the measured to the
+    with ``a1, g >= 0`` and ``beta >= BETA_MIN`` (a granular bed may resist less at
+    higher speed; the bound keeps the torque balance single-valued at rig speeds);
+    ``k`` is the mean ratio of the measured to the
     fitted torque over the runs of the same moisture group and mass (falling
     back to the dry runs of that mass). Stalled runs enter as one-sided
     constraints ``T_s(0) >= T_stall``. With the torque balance
@@ -521,7 +524,7 @@ class Surrogate:
         else:
             q0[0] = float(np.log(np.max(t)) + 0.5)
         fit = least_squares(
-            resid, q0, bounds=([-30, 0.0, 0.0, 0.0], [30, 10.0, 100.0, 1.0]), method="trf"
+            resid, q0, bounds=([-30, 0.0, 0.0, BETA_MIN], [30, 10.0, 100.0, 1.0]), method="trf"
         )
         self.q = fit.x
         # anchoring: log-ratio measured/fitted per (group, mass), linear in w
@@ -858,6 +861,15 @@ def _plan_phases(problem: Problem):
     if dry_m:
         phases.append(("stage 2 explore", [(0.0, dry_m[len(dry_m) // 2], mid)], True, None))
         phases.append(("stage 2 mid point", [k for k in dry if k[2] == mid], False, None))
+        if len(pts) > 1:  # the speed dependence: the middle mass at the other pressures
+            phases.append(
+                (
+                    "stage 2 speed",
+                    [(0.0, dry_m[len(dry_m) // 2], p) for p in pts if p != mid],
+                    True,
+                    None,
+                )
+            )
     phases.append(("stages 1+2", dry + nosand, False, None))
     wet = [mo for mo in problem.moistures if mo > 0]
     for i, mo in enumerate(wet):
@@ -1089,6 +1101,17 @@ def assemble(st: _State, wall_s: float, targets):
 
     pr = st.problem
     theta, se, chi = _uncertainty(st)
+    at_bound = []
+    for m, e in theta.ced.items():
+        if m > 0 and e >= 0.99 * st.settings.ced_max:
+            log.warning(
+                "CED at %g %% is at the search bound (%g J/m^3): the model cannot slow "
+                "the sand enough; its standard error is undefined",
+                m,
+                st.settings.ced_max,
+            )
+            se[("ced", m)] = float("nan")
+            at_bound.append(f"ced {m:g} %")
     pts = np.array(pr.points)
     moist = np.array(pr.moistures)
     masses = np.array(sorted({m for ms in pr.masses.values() for m in ms}))
@@ -1398,6 +1421,7 @@ def assemble(st: _State, wall_s: float, targets):
             "n_simulations_cached": int(sum(r.cached for r in recs)),
             "n_simulations_used": len(recs),
             "n_failed": len(failed),
+            "at_search_bound": json.dumps(at_bound),
             "failed_runs": json.dumps(failed),
             "dem_noise_rpm": float(st.sigma),
             "tolerance_rpm": float(st.settings.tol_sigma * st.sigma),

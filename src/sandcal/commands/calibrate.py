@@ -195,6 +195,9 @@ def summary_text(ds) -> str:
         f"{a['n_simulations_used']} used; noise {a['dem_noise_rpm']:.1f} rpm, tolerance "
         f"{a['tolerance_rpm']:.1f} rpm; simulation wall time {a['simulation_wall_s']:.1f} s"
     )
+    bound = json.loads(a.get("at_search_bound", "[]"))
+    if bound:
+        lines.append("at the search bound (no standard error): " + ", ".join(bound))
     failed = json.loads(a.get("failed_runs", "[]"))
     for f in failed:
         prm = f["params"]
