@@ -133,6 +133,12 @@ BENCHES = [
                 "lines/s",
                 fmt="{:,.0f}",
             ),
+            Figure(
+                "fit, whole `fit_trendlines` (regimes, both estimators, baselines)",
+                [rf"whole fit_trendlines[^\n]*:\s*{_NUM}\s*lines\s*/\s*s"],
+                "lines/s",
+                fmt="{:,.0f}",
+            ),
         ],
     ),
     Bench(

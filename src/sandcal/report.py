@@ -979,11 +979,11 @@ def _calibration_sections(cal, figures) -> list[Section]:
                     ]
                 )
                 rows.append(
-                    ["", "difference [rpm]", *[_f(s, "difference", mass=k) for k in masses]]
+                    ["", "difference [rpm]", *[_r1(_f(s, "difference", mass=k)) for k in masses]]
                 )
             mve.add(
                 table(
-                    ["point", "", *[f"{fmt(float(k))} kg" for k in masses]],
+                    ["point", "", *[f"{_coord_text(float(k))} kg" for k in masses]],
                     rows,
                     caption=f"{fmt(float(m))} % moisture (CED {fmt(_f(cal, 'ced', moisture=m))}"
                     " J/m³)",
