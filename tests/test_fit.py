@@ -166,6 +166,16 @@ def test_step_scale_never_below_the_reading_error_model():
     np.testing.assert_allclose(floor["slope"], bare["slope"])
 
 
+def test_session_pressure_scatter_is_recovered():
+    """Uniform +-25 kPa step offsets have sd 25/sqrt(3) = 14.4 kPa."""
+    ds, _ = make_experiments(
+        moistures=(0.0, 1.0, 2.0), masses=(0.0, 5.0, 7.5, 10.0), runs=(1, 2, 3), seed=12
+    )
+    t = fit_trendlines(ds)
+    np.testing.assert_allclose(float(t["pressure_sd_fit"].median()), 25 / np.sqrt(3), rtol=0.25)
+    np.testing.assert_allclose(t["pressure_sd"], 25 / np.sqrt(3))
+
+
 def test_readings_taken_independent_understate_the_error():
     """The repeats share one pressure offset: the iid SE is smaller than the step-level SE."""
     ds, _ = make_experiments(seed=5, rpm_sd=1.0)

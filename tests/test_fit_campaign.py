@@ -123,6 +123,8 @@ def test_synth_campaign_recovers_the_true_lines(tmp_path):
         z = np.abs(t["baseline_" + p] - truth[tp]) / t["baseline_" + p + "_se"]
         hits.append((z <= 3).values.ravel())
     hits = np.concatenate(hits)
+    # the pooled step scatter finds synth's gauge error (normal, 8 kPa, cut at 25 kPa)
+    assert 6.0 < float(t["pressure_sd_fit"].median()) < 10.0
     assert int(ok.sum()) >= 30
     assert hits.mean() >= 0.95, hits.mean()
 

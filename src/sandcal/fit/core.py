@@ -53,6 +53,31 @@ def _nanrange(a, axis):
         return np.nanmax(a, axis=axis) - np.nanmin(a, axis=axis)
 
 
+def _session_mean(v, w):
+    """dof-weighted mean of a line quantity over the masses of each (moisture, run)."""
+    ok = np.isfinite(v) & (w > 0)
+    ws = np.where(ok, w, 0).sum(axis=1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(ok, v * w, 0.0).sum(axis=1) / ws
+
+
+def _session_pressure_sd(ols, st):
+    """Pressure scatter [kPa] per (moisture, run) that explains the step scatter of its lines.
+
+    Per line ``(s^2 - s_w^2) / (n b^2)``, ``s^2`` its step-level scale, ``s_w`` its
+    repeat scatter, ``n`` readings per step, ``b`` its slope; pooled, weighted by
+    the degrees of freedom, over the lines of the session.
+    """
+    K = np.maximum(ols["n_steps"], 1)
+    nbar = ols["n_readings"] / K
+    s2 = ols["scale"]
+    sw2 = np.where(np.isfinite(ols["within_sd"]), ols["within_sd"] ** 2, 0.0)
+    b2 = ols["slope"] ** 2
+    with np.errstate(invalid="ignore", divide="ignore"):
+        sp2 = np.where(b2 > 1e-8, np.maximum(s2 - sw2, 0.0) / (nbar * b2), np.nan)
+    return np.sqrt(_session_mean(sp2, ols["dof"]))
+
+
 def fit_trendlines(
     ds: xr.Dataset,
     *,
@@ -170,8 +195,18 @@ def fit_trendlines(
     use = turn_read & (contact | initial)[..., None]
     st = step_stats(y, use)
     sx = pe * UNIFORM_SD  # (M, R)
-    ols = ols_lines(x, st, min_steps=min_points, sigma_x=sx[:, None, :])
+    ols = ols_lines(x, st, min_steps=min_points)
     york = york_lines(x, st, sx[:, None, :], min_steps=min_points)
+    # A 3- or 4-step line can fit by luck far better than its errors allow. The
+    # scatter of a step about its line is pooled over all lines of the session
+    # (same gauge, same day), as a pressure scatter, and no line's scale is
+    # taken below it; the same for the York reduced chi-square.
+    sp_fit = _session_pressure_sd(ols, st)  # (M, R)
+    ols = ols_lines(x, st, min_steps=min_points, sigma_x=sp_fit[:, None, :])
+    chi2_s = _session_mean(york["chi2_reduced"], ols["dof"])  # (M, R)
+    k2 = np.fmax(york["chi2_reduced"], chi2_s[:, None, :])
+    for v in ("var_intercept", "var_slope", "cov"):
+        york[v] = york[v + "_model"] * k2
 
     status = np.full((M, A, R), S.OK, np.int8)
     has_data = nfin.sum(-1) > 0
@@ -292,6 +327,7 @@ def fit_trendlines(
         "odr_chi2_reduced": (dims_l, york["chi2_reduced"]),
         "odr_converged": (dims_l, york["converged"].astype(np.int8)),
         "pressure_sd": (dims_b, sx),
+        "pressure_sd_fit": (dims_b, sp_fit),
         "regime": (dims_step, regime),
         "step_mean_rpm": (dims_step, st_turn.mean),
         "free_tolerance": (dims_step, tol),
@@ -370,8 +406,10 @@ def fit_trendlines(
         baseline_runs=int(nB),
         estimators=(
             "OLS on every reading of the fitted steps (covariance from the step means, "
-            "see slope_se; slope_se_iid takes readings as independent); York (2004) "
-            "errors-in-variables line on the step means, pressure sd = pressure_error/sqrt(3)"
+            "scale never below the session's pooled step scatter pressure_sd_fit; "
+            "slope_se_iid takes readings as independent); York (2004) errors-in-variables "
+            "line on the step means, pressure sd = pressure_error/sqrt(3), errors scaled by "
+            "the larger of the line's and the session's reduced chi-square"
         ),
         baseline_correction=(
             "rpm - baseline_run(p) + baseline_ref(p); baseline_ref = mean of valid mass-0 lines"

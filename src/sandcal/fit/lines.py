@@ -211,7 +211,9 @@ def york_lines(
     -------
     dict of ndarray
         ``intercept``, ``slope``, ``var_intercept``, ``var_slope``, ``cov``,
-        ``chi2_reduced`` (MSWD), ``converged`` (bool), ``n_iter``.
+        ``chi2_reduced`` (MSWD), ``converged`` (bool), ``n_iter``; and
+        ``var_intercept_model``, ``var_slope_model``, ``cov_model``, the
+        covariance from the stated errors alone (not scaled).
 
     Notes
     -----
@@ -288,6 +290,9 @@ def york_lines(
             "var_intercept": var_a * np.fmax(chi2r, 1.0),
             "var_slope": var_b * np.fmax(chi2r, 1.0),
             "cov": cov * np.fmax(chi2r, 1.0),
+            "var_intercept_model": var_a,
+            "var_slope_model": var_b,
+            "cov_model": cov,
             "chi2_reduced": chi2r,
         }
     bad = K < max(min_steps, 3)

@@ -70,6 +70,9 @@ TRENDLINES_ALL: dict[str, Var] = {
     "odr_chi2_reduced": Var("1", "reduced chi-square (MSWD) of the York line", L),
     "odr_converged": Var("1", "the York iteration converged", L),
     "pressure_sd": Var("kPa", "standard uncertainty of a pressure reading used by the York fit", B),
+    "pressure_sd_fit": Var(
+        "kPa", "pressure scatter that explains the step scatter of the session's lines", B
+    ),
     "regime": Var("1", "regime of the step", STEP),
     "step_mean_rpm": Var(RPM_UNITS, "mean of the turning readings of the step", STEP),
     "free_tolerance": Var(
