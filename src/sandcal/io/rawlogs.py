@@ -370,28 +370,29 @@ def parse_regulator(data: bytes, file="regulator.csv") -> Steps:
 def _regulator_fast(data: bytes) -> Steps | None:
     """Parse a well-formed lab sheet quickly; None if anything looks off (the
     checking path then finds and reports the problem)."""
+    import warnings
+
     try:
         df = pd.read_csv(
             io.BytesIO(data),
             dtype={
-                "time": str,
+                "time": object,
                 "added_mass_kg": np.float64,
                 "pressure_kPa": np.float64,
-                "note": str,
+                "note": object,
             },
             keep_default_na=False,
             skip_blank_lines=False,
             engine="c",
         )
-        t = pd.to_datetime(df["time"], format="ISO8601")
-    except (ValueError, TypeError, pd.errors.ParserError, UnicodeDecodeError):
-        return None
-    if getattr(t.dt, "tz", None) is not None or t.isna().any():
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")  # numpy warns on a time zone: not local time
+            tns = np.array(df["time"].to_numpy(), dtype="datetime64[ns]")
+    except (ValueError, TypeError, Warning, pd.errors.ParserError, UnicodeDecodeError):
         return None
     mass = df["added_mass_kg"].to_numpy()
     pres = df["pressure_kPa"].to_numpy()
-    tns = t.to_numpy(dtype="datetime64[ns]")
-    if not (np.isfinite(mass).all() and np.isfinite(pres).all()):
+    if np.isnat(tns).any() or not (np.isfinite(mass).all() and np.isfinite(pres).all()):
         return None
     if (mass < 0).any() or (pres < 0).any() or (np.diff(tns) <= np.timedelta64(0, "ns")).any():
         return None
