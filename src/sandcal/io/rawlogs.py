@@ -614,7 +614,6 @@ def _tachometer_find_error(data: bytes, file) -> None:
     except UnicodeDecodeError as exc:
         line = data[: exc.start].count(b"\n") + 1
         raise InputError("not UTF-8 text", file=file, line=line) from None
-    n = len(df)
     first: list[tuple[int, str, str]] = []  # (row, message, value)
 
     def note(mask, msg, col):
