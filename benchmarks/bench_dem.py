@@ -88,8 +88,10 @@ def main() -> int:
     py_cost = min(r.wall_s - r.extra["lammps_wall_s"] for r in runs)
     n_atoms = res.n_atoms
     print(f"fast run: {n_atoms} atoms, {res.n_steps} steps ({t_run:g} s simulated)")
-    print(f"sandcal wall time: {t_sandcal:.2f} s; bare lmp wall time: {t_bare:.2f} s; "
-          f"python-side cost per run {py_cost:.2f} s")
+    print(
+        f"sandcal wall time: {t_sandcal:.2f} s; bare lmp wall time: {t_bare:.2f} s; "
+        f"python-side cost per run {py_cost:.2f} s"
+    )
     print(f"overhead ratio sandcal/bare lmp: {t_sandcal / t_bare:.3f} x (goal <= 1.05)")
 
     # --- throughput at 1 and 2 ranks -------------------------------------------
@@ -106,21 +108,25 @@ def main() -> int:
     smoke = fixed_length("smoke", t_run, root)
     smoke.ensure_bed(p)
     rs = smoke(p)
-    print(f"preset smoke: {rs.extra['lammps_wall_s'] / rs.extra['t_end']:.1f} s wall per simulated second "
-          f"(measured, {rs.n_atoms} atoms)")
+    per_s = rs.extra["lammps_wall_s"] / rs.extra["t_end"]
+    print(f"preset smoke: {per_s:.1f} s wall per simulated second (measured, {rs.n_atoms} atoms)")
     rep = cf.resolve("report")
     n_rep = cf.n_particles(MASS, rep) + len(cf.impeller_spheres(rep))
     dt_rep, _ = cf.timestep(rep)
     est = n_rep / dt_rep / rate1
-    print(f"preset report: {est:.0f} s wall per simulated second (extrapolated from the fast "
-          f"preset's atom-steps/s: {n_rep} atoms, dt {dt_rep:.3g} s; not measured)")
+    print(
+        f"preset report: {est:.0f} s wall per simulated second (extrapolated from the fast "
+        f"preset's atom-steps/s: {n_rep} atoms, dt {dt_rep:.3g} s; not measured)"
+    )
     if args.report:
         r = fixed_length("report", 0.01, root)
         t0 = time.perf_counter()
         rr = r(p)
-        print(f"report preset measured: fill + 0.01 s run took {time.perf_counter() - t0:.0f} s; "
-              f"run part {rr.extra.get('lammps_wall_s', float('nan')) / 0.01:.0f} s wall per "
-              "simulated second")
+        print(
+            f"report preset measured: fill + 0.01 s run took {time.perf_counter() - t0:.0f} s; "
+            f"run part {rr.extra.get('lammps_wall_s', float('nan')) / 0.01:.0f} s wall per "
+            "simulated second"
+        )
     print(f"(fast preset: {steps_s:,.0f} steps per simulated second)")
     shutil.rmtree(root, ignore_errors=True)
     return 0
