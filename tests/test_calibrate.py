@@ -119,6 +119,19 @@ def test_mappings_and_per_run_periods(result):
     assert np.argsort(b).tolist() == np.argsort(-pr).tolist()
 
 
+def test_session_periods_follow_formula_2(result, targets):
+    # each session's period from its own baseline: period = 2 pi (1/w_b - c/T_stall)
+    for m in (0.0, 4.0):
+        for r in (1, 2):
+            b = float(targets.baseline_rpm.sel(moisture=m, point=300.0, run=r))
+            c = float(result.friction_coefficient.sel(point=300.0))
+            t = float(result.t_stall.sel(point=300.0))
+            expected = 2 * math.pi * (60 / (2 * math.pi * b) - c / t)
+            got = float(result.period_session.sel(moisture=m, point=300.0, run=r))
+            assert got == pytest.approx(expected, rel=1e-9)
+    assert np.all(result.period_session_spread.values > 0)
+
+
 def test_every_variable_has_units_and_long_name(result):
     for name, var in result.variables.items():
         if name in ("coef",) or name.endswith("_model"):

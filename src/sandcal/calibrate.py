@@ -123,6 +123,7 @@ class Problem:
     base: dict[float, float]  # pooled reference no-sand rpm per point
     base_se: dict[float, float]
     base_run: dict  # (point, run) -> (rpm, se), per-run baselines (mean over moistures)
+    base_session: dict = field(default_factory=dict)  # (moisture, point, run) -> (rpm, se)
 
     def by(self, moisture=None, mass_pos=None, point=None):
         out = []
@@ -202,7 +203,7 @@ def select_targets(
                 ok_any = True
             if ok_any:
                 kept[m].append(k)
-    base, base_se, base_run = {}, {}, {}
+    base, base_se, base_run, base_session = {}, {}, {}, {}
     for p in pts:
         b = targets["baseline_ref_rpm"].sel(point=p, method="nearest")
         bs = targets["baseline_ref_rpm_se"].sel(point=p, method="nearest")
@@ -212,6 +213,12 @@ def select_targets(
             raise InputError("no pooled baseline (mass-0 line) at this point", value=p)
         br = targets["baseline_rpm"].sel(point=p, method="nearest")
         brs = targets["baseline_rpm_se"].sel(point=p, method="nearest")
+        for mo in kept:
+            for r in targets["run"].values:
+                v = float(br.sel(run=r, moisture=mo, method="nearest"))
+                vs = float(brs.sel(run=r, moisture=mo, method="nearest"))
+                if math.isfinite(v):
+                    base_session[(mo, p, int(r))] = (v, vs if math.isfinite(vs) else 0.0)
         for r in targets["run"].values:
             v = br.sel(run=r).values
             vs = brs.sel(run=r).values
@@ -226,7 +233,14 @@ def select_targets(
     if not out:
         raise InputError("no valid calibration targets in the selection")
     return Problem(
-        pts, sorted(kept), {m: kept[m] for m in sorted(kept)}, out, base, base_se, base_run
+        pts,
+        sorted(kept),
+        {m: kept[m] for m in sorted(kept)},
+        out,
+        base,
+        base_se,
+        base_run,
+        base_session,
     )
 
 
@@ -265,10 +279,6 @@ class Record:
     @property
     def ok(self) -> bool:
         return self.result.status == "ok" and math.isfinite(self.result.rpm)
-
-
-class Interrupted(KeyboardInterrupt):
-    """Raised when a calibration was stopped; finished runs are in the cache."""
 
 
 class Runner:
@@ -1163,6 +1173,26 @@ def assemble(st: _State, wall_s: float, targets):
             d_t = 2 * math.pi * c / t**2
             per_run_se[k, j] = math.hypot(d_wb * bs, d_t * ts)
 
+    # --- each session's (moisture, run) own baseline
+    per_ses = np.full((moist.size, pts.size, len(runs)), np.nan)
+    per_ses_se = np.full_like(per_ses, np.nan)
+    for (mo, p, r), (b, bs) in pr.base_session.items():
+        if r not in runs or b <= 0:
+            continue
+        i, k, j = int(np.where(moist == mo)[0][0]), int(np.where(pts == p)[0][0]), runs.index(r)
+        t, ts = theta.t_stall[p], se[("t_stall", p)]
+        c = st.S.c(p) if st.S else 0.0
+        per_ses[i, k, j] = period_for(b, t, c)
+        per_ses_se[i, k, j] = math.hypot(
+            2 * math.pi / _omega(b) ** 2 * RAD_PER_RPM * bs, 2 * math.pi * c / t**2 * ts
+        )
+    flat = per_ses.transpose(1, 0, 2).reshape(pts.size, -1)
+    ses_spread = np.full(pts.size, np.nan)
+    for k in range(pts.size):
+        v = flat[k][np.isfinite(flat[k])]
+        if v.size > 1:
+            ses_spread[k] = float(np.std(v, ddof=1))
+
     # --- simulations
     recs = sorted(
         st.runner.records.values(),
@@ -1299,7 +1329,10 @@ def assemble(st: _State, wall_s: float, targets):
             "standard error of ced",
         ),
         "period_run": _var(
-            ("point", "run"), per_run, "s", "drive period from each run's own baseline"
+            ("point", "run"),
+            per_run,
+            "s",
+            "drive period from run r's baseline (mean over the moistures' sessions of run r)",
         ),
         "period_run_se": _var(("point", "run"), per_run_se, "s", "standard error of period_run"),
         "period_run_spread": _var(
@@ -1307,6 +1340,18 @@ def assemble(st: _State, wall_s: float, targets):
             np.nanstd(per_run, axis=1, ddof=1) if len(runs) > 1 else np.full(pts.size, np.nan),
             "s",
             "standard deviation of period_run over runs",
+        ),
+        "period_session": _var(
+            ("moisture", "point", "run"),
+            per_ses,
+            "s",
+            "drive period from each session's (moisture, run) own no-sand baseline",
+        ),
+        "period_session_se": _var(
+            ("moisture", "point", "run"), per_ses_se, "s", "standard error of period_session"
+        ),
+        "period_session_spread": _var(
+            ("point",), ses_spread, "s", "standard deviation of period_session over sessions"
         ),
         "baseline_ref_rpm": _var(
             ("point",), np.array([pr.base[p] for p in pts]), "1/min", "pooled no-sand target rpm"
