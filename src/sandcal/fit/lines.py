@@ -48,11 +48,14 @@ def step_stats(y, use):
     """
     use = use & np.isfinite(y)
     yz = np.where(use, y, 0.0)
-    n = use.sum(axis=-1).astype(float)
+    n = np.count_nonzero(use, axis=-1).astype(float)
+    s1 = yz.sum(axis=-1)
+    s2 = np.einsum("...i,...i->...", yz, yz)
     with np.errstate(invalid="ignore", divide="ignore"):
-        mean = yz.sum(axis=-1) / n
-    dev = np.where(use, y - np.where(n > 0, mean, 0.0)[..., None], 0.0)
-    ssw = (dev * dev).sum(axis=-1)
+        mean = s1 / n
+        # sum of squares about the mean; rpm values are O(10^3) and repeats agree to
+        # O(1), so the one-pass form keeps ~10 significant digits in float64
+        ssw = np.where(n > 0, np.maximum(s2 - s1 * mean, 0.0), 0.0)
     return StepStats(n, mean, ssw)
 
 
