@@ -298,6 +298,7 @@ def test_baselines_list_each_sessions_initial_state_and_the_spread(fitted):
     assert report.fmt(b) in txt
 
 
+@pytest.mark.slow
 def test_make_figures_draws_the_fit_figures(fitted):
     ex, tr = fitted
     figs = report.make_figures(ex, tr, None)
@@ -309,3 +310,23 @@ def test_make_figures_draws_the_fit_figures(fitted):
         for fig, _ in f:
             plt.close(fig)
     assert page.count("<img ") == 2 * n_moist + 2
+
+
+def test_the_studys_table4_is_shown_beside_sandcals(fitted):
+    from pathlib import Path
+
+    from sandcal.io.labdata import read_table
+
+    ex, tr = fitted
+    df = read_table(Path(__file__).resolve().parents[1] / "labdata" / "table4_rpm_700kPa.csv")
+    page = build(trendlines=tr, published_table4=df)
+    txt = text_of(page, "table4")
+    assert "The study's published Table 4" in txt
+    row = df[(df.mass_from_kg == 11.25)].sort_values("moisture_percent")
+    assert "11.25 " + " ".join(report.fmt(float(v)) for v in row.rpm) in txt
+    first = df[(df.mass_from_kg == 0)].sort_values("moisture_percent")
+    assert "0–5 " + " ".join(report.fmt(float(v)) for v in first.rpm) in txt
+    # at another pressure the study's 700 kPa table would mislead: not shown
+    assert "published" not in text_of(
+        build(trendlines=tr, published_table4=df, table4_pressure=500), "table4"
+    )

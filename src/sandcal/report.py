@@ -28,7 +28,7 @@ import json
 import logging
 import math
 import platform
-from collections.abc import Callable, Iterable, Mapping, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -58,6 +58,7 @@ table { border-collapse: collapse; margin: .5em 0 1em 0; font-size: .9em; backgr
 th, td { border: 1px solid #cfd6de; padding: .22em .6em; text-align: right; white-space: nowrap; }
 th { background: #eef2f6; }
 td.text, th.text { text-align: left; }
+td.text { white-space: normal; max-width: 70em; overflow-wrap: anywhere; }
 td.bad { background: #fde2e1; font-weight: 600; }
 td.na { color: #8a94a0; }
 caption { caption-side: top; text-align: left; font-weight: 600; padding: .2em 0; }
@@ -552,7 +553,30 @@ def _mass_by_moisture(da, moist, digits=0) -> list[list]:
     return rows
 
 
-def _table4_section(tab, targets, pressure: float, figures, tr_present: bool = True) -> Section:
+def _published_table4(df) -> str:
+    """The study's own Table 4 (``labdata/table4_rpm_700kPa.csv``) for comparison."""
+    moist = sorted({float(m) for m in df["moisture_percent"]})
+    rows = {}
+    for rec in df.itertuples(index=False):
+        lo, hi = float(rec.mass_from_kg), float(rec.mass_to_kg)
+        key = (lo, hi)
+        label = _coord_text(lo) if lo == hi else f"{_coord_text(lo)}–{_coord_text(hi)}"
+        rows.setdefault(key, [label, *[math.nan] * len(moist)])
+        rows[key][1 + moist.index(float(rec.moisture_percent))] = float(rec.rpm)
+    return (
+        "<details><summary>The study's published Table 4, for comparison</summary>"
+        + table(
+            ["mass [kg]", *[f"{fmt(m)} % moisture" for m in moist]],
+            [rows[k] for k in sorted(rows)],
+        )
+        + '<p class="note">The bundled campaign was reconstructed from these values; with '
+        "your own lab logs the two tables are independent.</p></details>"
+    )
+
+
+def _table4_section(
+    tab, targets, pressure: float, figures, tr_present: bool = True, published=None
+) -> Section:
     sec = Section("table4", f"rpm at {fmt(pressure)} kPa (Table 4 of the study)")
     if tab is None:
         if tr_present:
@@ -569,6 +593,8 @@ def _table4_section(tab, targets, pressure: float, figures, tr_present: bool = T
             _mass_by_moisture(tab["pooled_rpm"], moist),
         ),
     )
+    if published is not None and len(published):
+        sec.add(_published_table4(published))
     sec.add(*_figs(figures, "table4"))
     if targets is not None and "pooled_rpm" in targets and pressure in targets["point"].values:
         corr = targets["pooled_rpm"].sel(point=pressure)
@@ -623,18 +649,19 @@ def _provenance_section(datasets: Mapping, inputs: Mapping | None, versions: Map
         if ds is None:
             continue
         attrs = dict(ds.attrs)
-        sources = attrs.pop("source_sha256", None)
+        checksums = {k: attrs.pop(k) for k in list(attrs) if k.endswith("source_sha256")}
         rows = [[k, str(v)] for k, v in attrs.items() if not isinstance(v, np.ndarray)]
         if rows:
             sec.add(table(["attribute", "value"], rows, caption=f"{label}: attributes"))
-        if sources:
+        for key, sources in checksums.items():
+            what = "" if key == "source_sha256" else f" ({key.removesuffix('_source_sha256')})"
             try:
                 src = json.loads(sources) if isinstance(sources, str) else dict(sources)
             except (ValueError, TypeError):
                 src = {"(unparsed)": str(sources)}
             sec.add(
                 "<details><summary>"
-                + _e(f"{label}: sha256 of its {len(src)} source files")
+                + _e(f"{label}: sha256 of its {len(src)} source files{what}")
                 + "</summary>"
                 + table(["file", "sha256"], [[str(k), str(v)] for k, v in src.items()])
                 + "</details>"
@@ -696,7 +723,7 @@ def build_report(
     created: str | None = None,
     table4_pressure: float = TABLE4_PRESSURE,
     baseline_points: Sequence[float] = (300.0, 400.0, 500.0, 700.0),
-    calibration_sections: Callable | None = None,
+    published_table4=None,
 ) -> str:
     """Build the report page.
 
@@ -717,6 +744,9 @@ def build_report(
         Gauge pressure of the Table 4-style table [kPa].
     baseline_points : sequence of float
         Pressures at which the initial states are tabulated [kPa].
+    published_table4 : pandas.DataFrame, optional
+        The study's Table 4 (columns ``mass_from_kg``, ``mass_to_kg``,
+        ``moisture_percent``, ``rpm``), shown beside sandcal's at 700 kPa.
 
     Returns
     -------
@@ -741,6 +771,7 @@ def build_report(
             float(table4_pressure),
             figures,
             trendlines is not None,
+            published_table4 if float(table4_pressure) == TABLE4_PRESSURE else None,
         ),
     ]
     sections.extend(_calibration_sections(calibration, figures))
@@ -1179,6 +1210,7 @@ def render(stages, *, table4_pressure: float = TABLE4_PRESSURE, **kw) -> str:
             figures=figures,
             inputs=stages.sha256,
             table4_pressure=table4_pressure,
+            published_table4=getattr(stages, "published_table4", None),
             **kw,
         )
     finally:

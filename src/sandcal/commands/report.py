@@ -13,6 +13,13 @@ def add_arguments(p):
         "--processed", default="processed", help="folder of the stage outputs (default processed/)"
     )
     p.add_argument(
+        "--labdata",
+        default="labdata",
+        metavar="DIR",
+        help="folder of the study's published tables; its Table 4 is shown for comparison "
+        "(default labdata/, skipped if absent)",
+    )
+    p.add_argument(
         "--at",
         type=float,
         default=700.0,
@@ -25,7 +32,7 @@ def run(args) -> int:
     from ..io.report import read_stages, write_report
     from ..report import render
 
-    stages = read_stages(args.processed)
+    stages = read_stages(args.processed, args.labdata)
     html = render(stages, table4_pressure=args.at)
     path = write_report(html, args.processed)
     present = [

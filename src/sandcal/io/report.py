@@ -36,6 +36,8 @@ class Stages:
     calibration: object = None
     #: file name -> sha256 of each file read
     sha256: dict[str, str] = field(default_factory=dict)
+    #: the study's Table 4 from ``labdata/`` (a DataFrame), shown for comparison
+    published_table4: object = None
 
 
 def sha256_file(path: str | os.PathLike, chunk: int = 1 << 20) -> str:
@@ -59,13 +61,15 @@ def _readers():
     }
 
 
-def read_stages(processed: str | os.PathLike) -> Stages:
+def read_stages(processed: str | os.PathLike, labdata: str | os.PathLike | None = None) -> Stages:
     """Read every stage output present in *processed*.
 
     Parameters
     ----------
     processed : path
         The processed folder (``processed/`` by default in the CLI).
+    labdata : path, optional
+        The ``labdata/`` folder; its Table 4 is read when present.
     """
     processed = Path(processed)
     if not processed.is_dir():
@@ -78,6 +82,13 @@ def read_stages(processed: str | os.PathLike) -> Stages:
             # each stage's own reader checks the file against its schema
             setattr(stages, attr, readers[attr](path))
             stages.sha256[name] = sha256_file(path)
+    if labdata is not None:
+        from .labdata import FILES, read_table
+
+        table4 = Path(labdata) / FILES["rpm700"]
+        if table4.is_file():
+            stages.published_table4 = read_table(table4)
+            stages.sha256[f"labdata/{table4.name}"] = sha256_file(table4)
     return stages
 
 
