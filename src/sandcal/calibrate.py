@@ -1513,8 +1513,13 @@ def plan(
     ident = sim.identity()
     theta = _solve(problem, None, {}, problem.base, {}, settings, None, set())
     rows = []
+    seen = set()
     for name, keys, _explore, _wet in _plan_phases(problem):
         for key in keys:
+            ident_key = (0.0 if key[1] == 0 else key[0], key[1], key[2])
+            if ident_key in seen:  # a later phase re-runs a point only if it drifted
+                continue
+            seen.add(ident_key)
             ced = 0.0 if key[0] == 0 else 5000.0
             prm = make_params(
                 key[1], ced, theta.period[key[2]], theta.t_stall[key[2]], settings.seed
