@@ -3,6 +3,9 @@
     .venv/bin/python benchmarks/run.py            # everything (the calibration takes a while)
     .venv/bin/python benchmarks/run.py --quick    # shortened runs, for a quick look
     .venv/bin/python benchmarks/run.py --only fit # one benchmark (ingest, fit, dem, calibrate)
+    .venv/bin/python benchmarks/run.py --no-lammps-calibration \
+        --calibration processed/calibration.nc    # LAMMPS calibration's runs and wall time
+                                                  # from a finished `sandcal calibrate`
 
 Each benchmark is its own script in this folder (``bench_<name>.py``), run in a
 subprocess exactly as a user would run it; this script reads the figures from
@@ -349,7 +352,7 @@ def rows(outcomes: list[Outcome]) -> list[tuple[str, str, str, str]]:
                 if o.status == "missing":
                     measured = "not run (no script)"
                 elif f.full_only and o.quick:
-                    measured = "not run (--quick)"
+                    measured = "not run here (--quick or --no-lammps-calibration)"
                 else:
                     measured = f"not found in the output ({o.status})"
                 met = ""
@@ -416,6 +419,12 @@ def main(argv=None) -> int:
     )
     ap.add_argument("--no-write", action="store_true", help="print the table only")
     ap.add_argument(
+        "--no-lammps-calibration",
+        action="store_true",
+        help="run the calibration benchmark with the stand-in only (the LAMMPS calibration "
+        "on the bundled data takes about half an hour); see --calibration",
+    )
+    ap.add_argument(
         "--calibration",
         default=None,
         metavar="FILE",
@@ -430,7 +439,11 @@ def main(argv=None) -> int:
     outcomes = []
     for b in chosen:
         print(f"running {b.script}{' --quick' if args.quick else ''} ...", flush=True)
+        if b.name == "calibrate" and args.no_lammps_calibration:
+            b = replace(b, full_args=[], needs_trendlines=False)
         o = run_bench(b, quick=args.quick)
+        if b.name == "calibrate" and args.no_lammps_calibration:
+            o.quick = True  # its LAMMPS figures were not run here
         print(f"  {o.status} in {o.wall_s:.0f} s", flush=True)
         if o.status != "ok" and o.output:
             print("  " + "\n  ".join(o.output.strip().splitlines()[-5:]), flush=True)
