@@ -1,4 +1,4 @@
-"""Run every sandcal benchmark and print one table: figure | measured | goal.
+r"""Run every sandcal benchmark and print one table: figure | measured | goal.
 
     .venv/bin/python benchmarks/run.py            # everything (the calibration takes a while)
     .venv/bin/python benchmarks/run.py --quick    # shortened runs, for a quick look
