@@ -500,40 +500,40 @@ def _fast_clock(data: bytes, n_rows: int) -> np.ndarray | None:
         return None
     if ((c[:, 1] - c[:, 0] != 11) | (c[:, 2] - c[:, 1] != 9)).any():
         return None
-    c0 = c[:, 0] + 1
-    c1 = c[:, 1] + 1
-    if not ((body[c0 + 4] == 47) & (body[c0 + 7] == 47)).all():
+    # every byte offset of the body seen as the start of an 8-byte word: one
+    # gather fetches a whole HH:MM:SS field, two a YYYY/MM/DD field
+    words = np.ndarray(shape=(body.size - 7,), dtype="<u8", buffer=body, strides=(1,))
+    clock = words[c[:, 1] + 1].view(np.uint8).reshape(n_rows, 8)
+    d = clock.astype(np.int16) - _ZERO
+    colon = _COLON - _ZERO
+    if not ((d[:, 2] == colon) & (d[:, 5] == colon)).all():
         return None
-    if not ((body[c1 + 2] == _COLON) & (body[c1 + 5] == _COLON)).all():
+    dig = d[:, [0, 1, 3, 4, 6, 7]]
+    if ((dig < 0) | (dig > 9)).any():
         return None
-
-    def digits(base, offsets):
-        """Integer made of the digits at base+offsets; -1 where one is not a digit."""
-        val = np.zeros(base.size, dtype=np.int32)
-        ok = np.ones(base.size, dtype=bool)
-        for off in offsets:
-            d = body[base + off].astype(np.int32) - _ZERO
-            ok &= (d >= 0) & (d <= 9)
-            val = val * 10 + d
-        return np.where(ok, val, -1)
-
-    ymd = digits(c0, (0, 1, 2, 3, 5, 6, 8, 9))
-    h = digits(c1, (0, 1))
-    m = digits(c1, (3, 4))
-    s = digits(c1, (6, 7))
-    if (ymd < 0).any() or (h < 0).any() or (m < 0).any() or (s < 0).any():
+    h = dig[:, 0] * 10 + dig[:, 1]
+    m = dig[:, 2] * 10 + dig[:, 3]
+    sec = dig[:, 4] * 10 + dig[:, 5]
+    if (h > 23).any() or (m > 59).any() or (sec > 59).any():
         return None
-    if (h > 23).any() or (m > 59).any() or (s > 59).any():
-        return None
-    codes, uniques = pd.factorize(ymd)
+    head = words[c[:, 0] + 1]  # YYYY/MM/
+    tail = words[c[:, 0] + 3]  # YY/MM/DD
+    hc, hu = pd.factorize(head)
+    tc, tu = pd.factorize(tail)
+    codes, uniques = pd.factorize(hc.astype(np.int64) * len(tu) + tc)
     days = np.empty(len(uniques), dtype=np.int64)
     for k, u in enumerate(uniques):
+        text = (
+            np.uint64(hu[u // len(tu)]).tobytes() + np.uint64(tu[u % len(tu)]).tobytes()[6:]
+        ).decode("ascii", errors="replace")
+        if not re.fullmatch(r"\d{4}/\d{2}/\d{2}", text):
+            return None
         try:
-            d = _dt.date(int(u) // 10000, int(u) // 100 % 100, int(u) % 100)
+            day = _dt.date(int(text[:4]), int(text[5:7]), int(text[8:10]))
         except ValueError:
             return None
-        days[k] = np.datetime64(d, "D").astype(np.int64)
-    secs = h * 3600 + m * 60 + s
+        days[k] = np.datetime64(day, "D").astype(np.int64)
+    secs = h.astype(np.int64) * 3600 + m * 60 + sec
     return (days[codes] * 86400 + secs) * 1_000_000_000
 
 
