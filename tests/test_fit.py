@@ -7,6 +7,8 @@ import warnings
 import numpy as np
 import pytest
 import xarray as xr
+from hypothesis import given, settings
+from hypothesis import strategies as hs
 
 from _fit_data import make_experiments
 from sandcal import schema
@@ -64,6 +66,22 @@ def test_ols_exact_on_a_noiseless_line():
     np.testing.assert_allclose(out["slope"], 0.85, rtol=1e-12)
     np.testing.assert_allclose(out["intercept"], -120.0, rtol=1e-12)
     np.testing.assert_allclose(out["r2"], 1.0)
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    a=hs.floats(-500, 500),
+    b=hs.floats(-3, 3).filter(lambda v: abs(v) > 1e-3),
+    xs=hs.lists(hs.integers(0, 40), min_size=3, max_size=15, unique=True),
+    reps=hs.integers(1, 6),
+)
+def test_noiseless_lines_are_recovered_by_both_estimators(a, b, xs, reps):
+    x = np.array(sorted(xs), float) * 25.0
+    y = np.repeat((a + b * x)[None, :, None], reps, axis=2)
+    st = step_stats(y, np.ones_like(y, bool))
+    for out in (ols_lines(x, st), york_lines(x, st, 10.0)):
+        np.testing.assert_allclose(out["slope"], b, rtol=1e-7, atol=1e-9)
+        np.testing.assert_allclose(out["intercept"], a, rtol=1e-7, atol=1e-6)
 
 
 def test_ols_hand_computed_r2_and_se():

@@ -6,7 +6,7 @@ prints and writes the rpm per moisture and mass at that pressure."""
 
 from __future__ import annotations
 
-import sys
+import shlex
 from pathlib import Path
 
 HELP = "fit trendlines to processed/experiments.nc (writes processed/trendlines.nc)"
@@ -168,6 +168,17 @@ def write_figures(trend, figdir: Path, at: float | None = None) -> list[Path]:
     return out
 
 
+def _command(args) -> str:
+    parts = ["sandcal", "fit", "--processed", str(args.processed)]
+    if args.experiments:
+        parts += ["--experiments", str(args.experiments)]
+    parts += ["--r2-min", f"{args.r2_min:g}", "--free-k", f"{args.free_k:g}"]
+    parts += ["--min-points", str(args.min_points)]
+    if args.at is not None:
+        parts += ["--at", f"{args.at:g}"]
+    return shlex.join(parts)
+
+
 def run(args) -> int:
     import datetime as dt
     import hashlib
@@ -186,7 +197,7 @@ def run(args) -> int:
     h = hashlib.sha256(src.read_bytes()).hexdigest()
     trend.attrs.update(
         sandcal_version=__version__,
-        command="sandcal " + " ".join(sys.argv[1:]) if sys.argv[1:] else "sandcal fit",
+        command=_command(args),
         created=dt.datetime.now(dt.UTC).isoformat(timespec="seconds"),
         source_sha256=json.dumps({src.name: h}),
     )
