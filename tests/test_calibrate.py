@@ -273,3 +273,21 @@ def test_cache_key_covers_every_input():
     assert len(keys) == 8
     assert all(len(k) == 64 for k in keys)
     assert math.isfinite(SIM.estimate_cost(base))
+
+
+def test_contact_rule_selects_masses_by_measured_regime(targets):
+    from sandcal.calibrate import select_targets
+
+    t = targets.copy()
+    regime = np.full(t.rpm.shape, 0, dtype=np.int8)  # stalled
+    regime[:, list(t.mass.values).index(10.0), 1, 0] = 2  # contact at 400 kPa, run 1
+    t["regime"] = (
+        t.rpm.dims,
+        regime,
+        {
+            "flag_values": np.array([-1, 0, 1, 2, 3], np.int8),
+            "flag_meanings": "no_reading stalled free_rotation contact initial_state",
+        },
+    )
+    pr = select_targets(t, masses="contact", moistures=[0.0, 2.0])
+    assert pr.masses == {0.0: [0.0, 10.0], 2.0: [0.0, 10.0]}

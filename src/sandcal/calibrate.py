@@ -138,6 +138,23 @@ class Problem:
         return out
 
 
+def contact_masses(targets, moisture: float, points) -> list[float]:
+    """Masses [kg] > 0 whose measured regime is ``contact`` (sand on the paddle and
+    the shaft turning) at one of *points* in at least one run, from the targets'
+    ``regime`` flags (CF ``flag_values``/``flag_meanings``)."""
+    if "regime" not in targets:
+        raise InputError("the targets hold no regime flags; select --masses explicitly")
+    reg = targets["regime"]
+    meanings = str(reg.attrs.get("flag_meanings", "")).split()
+    values = list(np.atleast_1d(reg.attrs.get("flag_values", [])))
+    if "contact" not in meanings or len(values) != len(meanings):
+        raise InputError("the regime flags do not name 'contact'", value=meanings)
+    code = float(values[meanings.index("contact")])
+    r = reg.sel(moisture=moisture, method="nearest").sel(point=list(points), method="nearest")
+    hit = (r == code).any(dim=[d for d in r.dims if d != "mass"])
+    return [float(m) for m in r["mass"].values[hit.values] if m > 0]
+
+
 def select_targets(
     targets,
     points: Iterable[float] | None = None,
@@ -159,7 +176,12 @@ def select_targets(
     missing = [p for p in pts if not np.any(np.isclose(targets["point"].values, p))]
     if missing:
         raise InputError("pressure point not in the targets", value=missing[0])
-    if isinstance(masses, dict):
+    if isinstance(masses, str):
+        if masses != "contact":
+            raise InputError("unknown mass selection rule (use 'contact')", value=masses)
+        ms = [float(x) for x in (moistures if moistures is not None else have_m)]
+        sel = {m: [0.0, *contact_masses(targets, m, pts)] for m in ms}
+    elif isinstance(masses, dict):
         sel = {float(k): [float(x) for x in v] for k, v in masses.items()}
     elif moistures is None and masses is None:
         sel = {

@@ -56,7 +56,8 @@ def add_arguments(p):
         default=None,
         metavar="K1,K2,...",
         help="masses [kg] used at every moisture (default: the report's "
-        "0/10/12.5/15 kg at 0 %% and 0/7.5/10/12.5 kg at 2 and 4 %%)",
+        "0/10/12.5/15 kg at 0 %% and 0/7.5/10/12.5 kg at 2 and 4 %%); 'contact': "
+        "at each moisture the masses measured in the contact regime at a point",
     )
     p.add_argument(
         "--preset",
@@ -219,7 +220,10 @@ def run(args) -> int:
     processed = Path(args.processed)
     points = _floats(args.points, "--points")
     moistures = _floats(args.moistures, "--moistures") if args.moistures else None
-    masses = _floats(args.masses, "--masses") if args.masses else None
+    if args.masses == "contact":
+        masses = "contact"
+    else:
+        masses = _floats(args.masses, "--masses") if args.masses else None
     if args.workers < 1:
         raise InputError("--workers must be at least 1", value=args.workers)
     trend = open_trendlines(
