@@ -76,20 +76,28 @@ def main(argv=None):
     x = ds["pressure"].values
     use = np.isfinite(y) & (y != 0)
     reps = 1 if args.quick else 3
-    print(f"campaign: {n_lines:,} lines, {y.size:,} readings ({y.nbytes / 1e6:.0f} MB), "
-          "built with numpy")
+    print(
+        f"campaign: {n_lines:,} lines, {y.size:,} readings ({y.nbytes / 1e6:.0f} MB), "
+        "built with numpy"
+    )
 
     st = step_stats(y, use)
     t_ols = best_of(lambda: ols_lines(x, step_stats(y, use), sigma_x=14.4), reps)
     t_york = best_of(lambda: york_lines(x, st, 14.4), reps)
     t_all = best_of(lambda: fit_trendlines(ds), 1)
     res = ols_lines(x, st)
-    print(f"OLS (closed form, all repeats, with step sums): {n_lines / t_ols:,.0f} lines/s "
-          f"({t_ols:.3f} s)")
-    print(f"York errors-in-variables (ODR equivalent, from step sums): {n_lines / t_york:,.0f} "
-          f"lines/s ({t_york:.3f} s)")
-    print(f"whole fit_trendlines (regimes, both estimators, baselines, pooled): "
-          f"{n_lines / t_all:,.0f} lines/s ({t_all:.2f} s)")
+    print(
+        f"OLS (closed form, all repeats, with step sums): {n_lines / t_ols:,.0f} lines/s "
+        f"({t_ols:.3f} s)"
+    )
+    print(
+        f"York errors-in-variables (ODR equivalent, from step sums): {n_lines / t_york:,.0f} "
+        f"lines/s ({t_york:.3f} s)"
+    )
+    print(
+        f"whole fit_trendlines (regimes, both estimators, baselines, pooled): "
+        f"{n_lines / t_all:,.0f} lines/s ({t_all:.2f} s)"
+    )
     print(f"fitted lines: {int(np.isfinite(res['slope']).sum()):,} of {n_lines:,}")
 
 
