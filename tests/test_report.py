@@ -330,3 +330,66 @@ def test_the_studys_table4_is_shown_beside_sandcals(fitted):
     assert "published" not in text_of(
         build(trendlines=tr, published_table4=df, table4_pressure=500), "table4"
     )
+
+
+# --- with a calibration (the analytic stand-in, seconds) ----------------------
+
+
+@pytest.fixture(scope="module")
+def calibrated():
+    from sandcal.calibrate import calibrate
+    from sandcal.standin import StandIn, make_targets
+
+    sim = StandIn()
+    cal = calibrate(make_targets(sim, seed=1), sim)
+    # what io.calibration writes: strings for the object variables
+    for name in list(cal.variables):
+        if cal[name].dtype == object:
+            cal[name] = cal[name].astype(str)
+    return cal
+
+
+@pytest.mark.slow
+def test_calibration_sections_show_the_mappings_and_the_differences(calibrated):
+    cal = calibrated
+    page = build(calibration=cal)
+    maps = text_of(page, "mappings")
+    for p in cal["point"].values:
+        per, se = float(cal["period"].sel(point=p)), float(cal["period_se"].sel(point=p))
+        assert f"{report.fmt(float(p))} {report.fmt(per)} ± {report.fmt(se, 2)}" in maps
+    for m in cal["moisture"].values:
+        ced, se = float(cal["ced"].sel(moisture=m)), float(cal["ced_se"].sel(moisture=m))
+        assert f"{report.fmt(float(m))} {report.fmt(ced)} ± {report.fmt(se, 2)}" in maps
+    best = __import__("json").loads(cal.attrs["best_mapping"])
+    assert f"{best['period']} (best)" in maps
+    assert "analytic stand-in simulator" in maps
+    mve = text_of(page, "model-vs-experiment")
+    assert f"RMS {report.fmt(float(cal.attrs['rms_difference']))} rpm" in mve
+    # one difference row per moisture and point, each value model - experiment
+    chunk = page.split('id="model-vs-experiment"')[1].split("</section>")[0]
+    n_tables = sum(
+        bool(cal["experiment_rpm"].sel(moisture=m).notnull().any()) for m in cal["moisture"].values
+    )
+    assert chunk.count("difference [rpm]") == n_tables * cal.sizes["point"]
+    d = float(cal["difference"].sel(moisture=0.0, mass=10.0, point=400.0))
+    assert report.fmt(round(d, 1) + 0.0) in mve
+    # every simulation is listed
+    sims = page.split('id="simulations"')[1].split("</section>")[0]
+    assert sims.count("<tr>") == 1 + cal.sizes["sim"]
+    assert f"{cal.sizes['sim']} simulations used" in text_of(page, "simulations")
+    # before the calibration, the same sections say it is missing
+    assert "Calibration has not been run yet" in text_of(build(), "model-vs-experiment")
+
+
+@pytest.mark.slow
+def test_a_failed_simulation_is_highlighted(calibrated):
+    cal = calibrated.copy(deep=True)
+    status = cal["sim_status"].values.astype(object)
+    status[3] = "failed"
+    cal["sim_status"] = ("sim", status.astype(str))
+    page = build(calibration=cal)
+    sims = page.split('id="simulations"')[1].split("</section>")[0]
+    rows = sims.split("<tr>")[2:]
+    assert '<td class="bad">failed</td>' in rows[3]
+    assert sum('class="bad"' in r for r in rows) == 1
+    assert "1 failed" in text_of(page, "simulations")
