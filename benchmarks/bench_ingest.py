@@ -15,6 +15,7 @@ writing. Peak memory is measured in a second, separate ingest with tracemalloc
 from __future__ import annotations
 
 import argparse
+import os
 import resource
 import sys
 import tempfile
@@ -78,11 +79,13 @@ def main(argv=None) -> int:
     s = ingest_folder(raw, dest, show_progress=False)
     cold = time.perf_counter() - t0
     assert s.readings == n, (s.readings, n)
-    times = []
+    times, cpu = [], []
+    load_before = os.getloadavg()[0]
     for _ in range(args.repeat):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         ingest_folder(raw, dest, show_progress=False)
         times.append(time.perf_counter() - t0)
+        cpu.append(time.process_time() - c0)
     dt = float(np.median(times))
     dense_mb = np.prod(s.shape) * 16 / 1e6  # rpm float64 + reading_time int64
 
@@ -96,6 +99,10 @@ def main(argv=None) -> int:
     print(f"ingest: {n} readings; cold run {cold:.2f} s, warm runs {warm} s")
     print(f"ingest speed (median of warm runs): {n / dt:,.0f} readings/s")
     print(f"best warm run: {n / min(times):,.0f}; cold run: {n / cold:,.0f} (per second)")
+    print(
+        f"CPU time per reading: {np.median(cpu) / n * 1e6:.2f} us (all threads; "
+        f"{os.cpu_count()} CPUs, load average {load_before:.1f} before the timed runs)"
+    )
     print(f"dense arrays (rpm + reading_time, dims {s.shape}): {dense_mb:.1f} MB")
     print(f"peak memory (tracemalloc, during ingest): {peak / 1e6:.1f} MB")
     print(f"process peak resident size (whole benchmark, incl. synth): {rss:.0f} MiB")

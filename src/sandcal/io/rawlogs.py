@@ -784,7 +784,9 @@ def write_campaign(dest, sessions, readme: str, *, force: bool = False) -> Path:
     dest.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{dest.name}.", dir=dest.parent))
     try:
-        for s in sessions:
+        from ..progress import progress
+
+        for s in progress(list(sessions), desc="writing sessions", unit="session"):
             write_session(tmp / s.name, s.meta, s.steps, s.readings)
         (tmp / "README.md").write_text(readme)
         old = None
