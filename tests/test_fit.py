@@ -426,5 +426,12 @@ def test_rpm_at_table(campaign):
     assert (tab["regime"].sel(mass=2.5) == S.FREE).all()
     np.testing.assert_allclose(tab["pooled_rpm"], tab["rpm"].mean("run"))
     assert tab["pooled_rpm"].attrs["units"] == "1/min"
+    # corrected: the day's initial state swapped for the reference one
+    ref700 = float(t["baseline_ref_rpm"].sel(pressure=700))
+    np.testing.assert_allclose(tab["rpm_corrected"].sel(mass=2.5), ref700)
+    want = line.intercept + line.slope * 700 - t["baseline_rpm"].sel(moisture=2.0, pressure=700)
+    np.testing.assert_allclose(
+        tab["rpm_corrected"].sel(moisture=2.0, mass=10.0), np.clip(want + ref700, 0, None)
+    )
     low = rpm_at(t, 100)
     assert (low["rpm"].sel(mass=12.5) == 0).all()
