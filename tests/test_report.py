@@ -305,11 +305,21 @@ def test_make_figures_draws_the_fit_figures(fitted):
     n_moist = tr.sizes["moisture"]
     assert len(figs["trendlines"]) == 2 * n_moist  # as read and corrected
     assert len(figs["baselines"]) == 1 and len(figs["table4"]) == 1
-    page = build(experiments=ex, trendlines=tr, figures=figs)
     for f in figs.values():
-        for fig, _ in f:
-            plt.close(fig)
+        for png, _ in f:
+            assert png[:8] == b"\x89PNG\r\n\x1a\n"
+    assert not plt.get_fignums()  # drawn, encoded and closed
+    page = build(experiments=ex, trendlines=tr, figures=figs)
     assert page.count("<img ") == 2 * n_moist + 2
+
+
+@pytest.mark.slow
+def test_a_broken_figure_is_left_out_not_fatal(fitted, caplog):
+    ex, tr = fitted
+    broken = tr.drop_vars("baseline_ref_rpm")  # plot_initial_states needs it
+    figs = report.make_figures(None, broken, None)
+    assert "baselines" not in figs
+    assert "figure 'Initial-state" in caplog.text
 
 
 def test_the_studys_table4_is_shown_beside_sandcals(fitted):

@@ -1077,17 +1077,35 @@ def _calibration_sections(cal, figures) -> list[Section]:
     return [mapping, mve, runs]
 
 
-def _draw(out, key, caption, fn, *args, **kw):
-    """Call one plot function; a figure that fails is logged and left out."""
-    try:
-        ax = fn(*args, **kw)
-    except Exception as exc:  # noqa: BLE001 - one broken figure must not sink the page
-        log.warning("figure '%s' not drawn: %s", caption, exc)
-        return
-    fig = getattr(ax, "figure", ax)
-    with contextlib.suppress(Exception):
-        fig.tight_layout()
-    out.setdefault(key, []).append((fig, caption))
+def _draw(jobs, key, caption, fn, *args, **kw):
+    """Plan one figure: ``fn(*args, **kw)`` drawn later by :func:`_run_jobs`."""
+    jobs.append((key, caption, fn, args, kw))
+
+
+def _run_jobs(jobs, *, as_png: bool, dpi: int = 96) -> dict[str, list]:
+    """Draw the planned figures (with a progress bar); a figure that fails is
+    logged and left out, so one broken figure cannot sink the page."""
+    import matplotlib.pyplot as plt
+
+    from .progress import progress
+
+    out: dict[str, list] = {}
+    for key, caption, fn, args, kw in progress(jobs, desc="figures", unit="fig"):
+        try:
+            ax = fn(*args, **kw)
+        except Exception as exc:  # noqa: BLE001
+            log.warning("figure '%s' not drawn: %s", caption, exc)
+            continue
+        fig = getattr(ax, "figure", ax)
+        with contextlib.suppress(Exception):
+            fig.tight_layout()
+        if as_png:
+            buf = io.BytesIO()
+            fig.savefig(buf, format="png", dpi=dpi, bbox_inches="tight")
+            plt.close(fig)
+            fig = buf.getvalue()
+        out.setdefault(key, []).append((fig, caption))
+    return out
 
 
 def make_figures(
@@ -1096,6 +1114,7 @@ def make_figures(
     calibration=None,
     *,
     table4_pressure: float = TABLE4_PRESSURE,
+    as_png: bool = True,
 ) -> dict[str, list]:
     """Draw the report's figures with the stages' plot functions.
 
@@ -1105,13 +1124,16 @@ def make_figures(
         The stage outputs; a stage that is ``None`` contributes nothing.
     table4_pressure : float
         Pressure of the rpm-vs-moisture figure [kPa].
+    as_png : bool
+        Return each figure as PNG bytes (and close it), else the open
+        :class:`matplotlib.figure.Figure`.
 
     Returns
     -------
     dict
-        Section id -> list of ``(matplotlib.figure.Figure, caption)``.
+        Section id -> list of ``(figure, caption)``.
     """
-    out: dict[str, list] = {}
+    out: list = []
     if trendlines is not None:
         from . import plot
 
@@ -1152,12 +1174,12 @@ def make_figures(
                 tab,
             )
     if calibration is not None:
-        out.update(_calibration_figures(calibration))
-    return out
+        out.extend(_calibration_figures(calibration))
+    return _run_jobs(out, as_png=as_png)
 
 
-def _calibration_figures(cal) -> dict[str, list]:
-    out: dict[str, list] = {}
+def _calibration_figures(cal) -> list:
+    out: list = []
     from . import plot_calibration as pc
 
     if "period" in cal:
@@ -1194,26 +1216,19 @@ def render(stages, *, table4_pressure: float = TABLE4_PRESSURE, **kw) -> str:
 
     This is what ``sandcal report`` calls; keyword arguments go to :func:`build_report`.
     """
-    import matplotlib.pyplot as plt
-
     figures = make_figures(
         stages.experiments,
         stages.trendlines,
         stages.calibration,
         table4_pressure=table4_pressure,
     )
-    try:
-        return build_report(
-            stages.experiments,
-            stages.trendlines,
-            stages.calibration,
-            figures=figures,
-            inputs=stages.sha256,
-            table4_pressure=table4_pressure,
-            published_table4=getattr(stages, "published_table4", None),
-            **kw,
-        )
-    finally:
-        for figs in figures.values():
-            for fig, _ in figs:
-                plt.close(getattr(fig, "figure", fig))
+    return build_report(
+        stages.experiments,
+        stages.trendlines,
+        stages.calibration,
+        figures=figures,
+        inputs=stages.sha256,
+        table4_pressure=table4_pressure,
+        published_table4=getattr(stages, "published_table4", None),
+        **kw,
+    )
