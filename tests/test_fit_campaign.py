@@ -100,6 +100,38 @@ def test_the_reconstructions_deliberate_breaks_are_seen(report_trend):
 
 
 @pytest.mark.slow
+def test_regimes_match_the_reconstructions_truth(report_trend):
+    """Each step's regime against the one synth built the committed raw/ with."""
+    from sandcal import synth
+    from sandcal.io.labdata import read_labdata
+
+    tr = synth.report_campaign(read_labdata(ROOT / "labdata")).truth
+    t = report_trend
+    tp = tr["true_pressure"].transpose("moisture", "mass", "pressure", "run")
+    line = tr["intercept"] + tr["slope"] * tp
+    base = tr["base_intercept"] + tr["base_slope"] * tp
+    reg = tr["regime"]
+    dried = (reg == synth.DRIED) & (line > tr["dry_threshold"])
+    free = ((reg == synth.FREE) & (tr["mass"] > 0)) | dried
+    rpm = xr.where(reg == synth.FREE, base, line)
+    rpm = xr.where(dried, base, rpm)
+    rpm = xr.where(reg == synth.STALL, 0.0, rpm)
+    want = xr.where(
+        rpm <= 0,
+        S.STALLED,
+        xr.where(tr["mass"] == 0, S.INITIAL, xr.where(free, S.FREE, S.CONTACT)),
+    )
+    got = t["regime"].transpose(*want.dims)
+    has = got != S.NO_READING
+    agree = int(((want == got) & has).sum()) / int(has.sum())
+    assert int(has.sum()) > 1000
+    assert agree >= 0.99, agree
+    # every line synth made free rotation (mass > 0) is flagged so, none fitted
+    whole_free = (reg == synth.FREE) & (tr["mass"] > 0)
+    assert (t["line_status"].where(whole_free) == S.FREE_LINE).sum() == whole_free.sum()
+
+
+@pytest.mark.slow
 def test_synth_campaign_recovers_the_true_lines(tmp_path):
     """>= 95 % of fitted slopes and intercepts within 3 SE of the synth truth."""
     from sandcal import synth
