@@ -228,3 +228,38 @@ def test_tachometer_round_trip(readings):
 def test_session_toml_round_trip(mc, run, date, temp, text, pres):
     meta = rl.SessionMeta(mc, run, date, temp, text, text, text, pres, 0.1)
     assert rl.parse_session_toml(rl.format_session_toml(meta)) == meta
+
+
+@pytest.mark.parametrize(
+    "parse, data, line, words",
+    [
+        (
+            rl.parse_tachometer,
+            b"No.,Date,Time,RPM\n1,2020/01/12,09:00:00,1.0\n2,2020/01/12,09:00:03,2.0,5\n",
+            3,
+            "found 5",
+        ),
+        (
+            rl.parse_tachometer,
+            b"No.,Date,Time,RPM\n1,2020/01/12,09:00:00,1.0\n2,2020/01/12,09:00:03\n",
+            3,
+            "found 3",
+        ),
+        (
+            rl.parse_tachometer,
+            b"No.,Date,Time,RPM\n1,2020/01/12,09:00:00,1.0\n2,2020/01/12,09:00:03,\xff\n",
+            3,
+            "UTF-8",
+        ),
+        (
+            rl.parse_regulator,
+            b"time,added_mass_kg,pressure_kPa,note\n2020-01-12T09:00:00,0,0,a,b\n",
+            2,
+            "found 5",
+        ),
+    ],
+)
+def test_wrong_number_of_fields_or_bytes(parse, data, line, words):
+    with pytest.raises(InputError, match=words) as info:
+        parse(data, file="f.csv")
+    assert info.value.line == line

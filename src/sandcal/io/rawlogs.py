@@ -285,6 +285,29 @@ def _strip_trailing_blank(data: bytes) -> bytes:
     return data
 
 
+def _check_rows(data: bytes, ncols: int, file, *, optional_last: bool = False) -> None:
+    """Slow path: raise InputError at the first line that is not UTF-8 or has the
+    wrong number of fields (quotes respected). A blank line is left to the caller."""
+    import csv
+
+    try:
+        text = data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        line = data[: exc.start].count(b"\n") + 1
+        raise InputError("not UTF-8 text", file=file, line=line) from None
+    reader = csv.reader(io.StringIO(text, newline=""))
+    for row in reader:
+        if not row or (len(row) == ncols - 1 and optional_last):
+            continue
+        if len(row) != ncols:
+            raise InputError(
+                f"expected {ncols} comma-separated fields, found {len(row)}",
+                file=file,
+                line=reader.line_num,
+                value=",".join(row),
+            )
+
+
 def parse_regulator(data: bytes, file="regulator.csv") -> Steps:
     """Parse the bytes of ``regulator.csv`` into :class:`Steps`.
 
@@ -299,12 +322,14 @@ def parse_regulator(data: bytes, file="regulator.csv") -> Steps:
     fast = _regulator_fast(data)
     if fast is not None:
         return fast
+    _check_rows(data, len(REGULATOR_COLUMNS), file, optional_last=True)
     try:
         df = pd.read_csv(
             io.BytesIO(data),
             dtype=str,
             keep_default_na=False,
             skip_blank_lines=False,
+            index_col=False,
             engine="c",
         )
     except (pd.errors.ParserError, UnicodeDecodeError) as exc:
@@ -373,18 +398,21 @@ def _regulator_fast(data: bytes) -> Steps | None:
     import warnings
 
     try:
-        df = pd.read_csv(
-            io.BytesIO(data),
-            dtype={
-                "time": object,
-                "added_mass_kg": np.float64,
-                "pressure_kPa": np.float64,
-                "note": object,
-            },
-            keep_default_na=False,
-            skip_blank_lines=False,
-            engine="c",
-        )
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")
+            df = pd.read_csv(
+                io.BytesIO(data),
+                dtype={
+                    "time": object,
+                    "added_mass_kg": np.float64,
+                    "pressure_kPa": np.float64,
+                    "note": object,
+                },
+                keep_default_na=False,
+                skip_blank_lines=False,
+                index_col=False,
+                engine="c",
+            )
         with warnings.catch_warnings():
             warnings.simplefilter("error")  # numpy warns on a time zone: not local time
             tns = np.array(df["time"].to_numpy(), dtype="datetime64[ns]")
@@ -570,7 +598,8 @@ def parse_tachometer(data: bytes, file="tachometer.csv") -> Readings:
     if (rpm < 0).any() or np.isinf(rpm).any():
         _tachometer_find_error(data, file)
     t = _fast_clock(data, n)
-    if t is None:  # unusual layout: parse the two text columns with pandas
+    if t is None:  # unusual layout: check every row, parse the two text columns with pandas
+        _check_rows(data, len(TACHOMETER_COLUMNS), file)
         cols = pd.read_csv(
             io.BytesIO(data),
             usecols=[1, 2],
@@ -602,6 +631,7 @@ def parse_tachometer(data: bytes, file="tachometer.csv") -> Readings:
 
 def _tachometer_find_error(data: bytes, file) -> None:
     """Slow path: find and raise the first malformed value in a tachometer export."""
+    _check_rows(data, len(TACHOMETER_COLUMNS), file)
     try:
         df = pd.read_csv(
             io.BytesIO(data), dtype=str, keep_default_na=False, skip_blank_lines=False, engine="c"
