@@ -154,6 +154,15 @@ def test_synth_campaign_recovers_the_true_lines(tmp_path):
     for p, tp in (("slope", "base_slope"), ("intercept", "base_intercept")):
         z = np.abs(t["baseline_" + p] - truth[tp]) / t["baseline_" + p + "_se"]
         hits.append((z <= 3).values.ravel())
+    # and the calibration targets: corrected rpm at the points, errors propagated
+    pts = xr.DataArray([300.0, 400.0, 500.0], dims="point", coords={"point": [300.0, 400.0, 500.0]})
+    tg = calibration_targets(t, pts.values)
+    base = truth["base_intercept"] + truth["base_slope"] * pts
+    true_c = truth["intercept"] + truth["slope"] * pts - base + base.mean(["moisture", "run"])
+    use = tg["valid"] & ~tg["stalled"] & (tg["mass"] > 0)
+    z = (np.abs(tg["rpm"] - true_c) / tg["rpm_se"]).where(use)
+    hits.append((z <= 3).values[use.transpose(*z.dims).values])
+    assert int(use.sum()) >= 50
     hits = np.concatenate(hits)
     # the pooled step scatter finds synth's gauge error (normal, 8 kPa, cut at 25 kPa)
     assert 6.0 < float(t["pressure_sd_fit"].median()) < 10.0
