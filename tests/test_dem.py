@@ -177,3 +177,25 @@ def test_identity_and_cost(tmp_path):
     assert ia["config_hash"] != ib["config_hash"] and ia["template_hash"] == ib["template_hash"]
     p = SimParams(mass=10.0, ced=0.0, period=0.2, t_stall=3.0)
     assert a.estimate_cost(p) > a.estimate_cost(SimParams(5.0, 0.0, 0.2, 3.0))
+
+
+def test_unsettled_fill_fails_with_its_reason(tmp_path):
+    cfg = {"fill": {"settle_min": 0.04, "settle_max": 0.08, "settle_speed": 1e-9}}
+    sim = Simulator("smoke", config=cfg, workdir=tmp_path)
+    p = SimParams(mass=2.0, ced=0.0, period=0.2, t_stall=1.0)
+    res = sim(p)
+    assert res.status == "failed"
+    assert res.reason.startswith("fill: bed not settled after 0.08 s"), res.reason
+    assert "SANDCAL_ERROR" in res.log_tail
+    assert not sim._bed_path(p).exists()  # nothing half-done is cached
+
+
+@pytest.mark.slow
+def test_two_mpi_ranks_give_the_same_bed_and_a_steady_run(tmp_path, beds):
+    p = SimParams(mass=4.0, ced=5000.0, period=0.2, t_stall=3.0)
+    one = smoke(tmp_path / "one", beds)(p)
+    sim2 = Simulator("smoke", workdir=tmp_path / "two", bed_cache=beds, mpi_ranks=2)
+    two = sim2(p)
+    assert one.ok and two.ok, (one.reason, two.reason)
+    assert two.extra["n_sand"] == one.extra["n_sand"]
+    assert two.rpm == pytest.approx(one.rpm, abs=4 * math.hypot(one.rpm_se, two.rpm_se) + 2)
