@@ -58,7 +58,7 @@ table { border-collapse: collapse; margin: .5em 0 1em 0; font-size: .9em; backgr
 th, td { border: 1px solid #cfd6de; padding: .22em .6em; text-align: right; white-space: nowrap; }
 th { background: #eef2f6; }
 td.text, th.text { text-align: left; }
-td.text { white-space: normal; max-width: 70em; overflow-wrap: anywhere; }
+td.long { white-space: normal; max-width: 70em; overflow-wrap: anywhere; }
 td.bad { background: #fde2e1; font-weight: 600; }
 td.na { color: #8a94a0; }
 caption { caption-side: top; text-align: left; font-weight: 600; padding: .2em 0; }
@@ -142,7 +142,8 @@ def table(
                 cls = f' class="{v.cls}"' if v.cls else ""
                 cells.append(f"<td{cls}>{_e(v.text)}</td>")
             elif isinstance(v, str):
-                cells.append(f'<td class="text">{_e(v)}</td>')
+                cls = "text long" if len(v) > 60 else "text"
+                cells.append(f'<td class="{cls}">{_e(v)}</td>')
             else:
                 text = fmt(v, digits)
                 cls = ' class="na"' if text == "–" else ""
@@ -563,14 +564,10 @@ def _published_table4(df) -> str:
         label = _coord_text(lo) if lo == hi else f"{_coord_text(lo)}–{_coord_text(hi)}"
         rows.setdefault(key, [label, *[math.nan] * len(moist)])
         rows[key][1 + moist.index(float(rec.moisture_percent))] = float(rec.rpm)
-    return (
-        "<details><summary>The study's published Table 4, for comparison</summary>"
-        + table(
-            ["mass [kg]", *[f"{fmt(m)} % moisture" for m in moist]],
-            [rows[k] for k in sorted(rows)],
-        )
-        + '<p class="note">The bundled campaign was reconstructed from these values; with '
-        "your own lab logs the two tables are independent.</p></details>"
+    return table(
+        ["mass [kg]", *[f"{fmt(m)} % moisture" for m in moist]],
+        [rows[k] for k in sorted(rows)],
+        caption="The study's published Table 4 (labdata/), for comparison",
     )
 
 
@@ -588,13 +585,21 @@ def _table4_section(
         "content, as read (not baseline-corrected), the mean over the runs, laid out like the "
         "study's Table 4. 0: stalled. Free rotation takes the day's initial-state line. A "
         "dash: no value (never tested at that mass, or no valid line).</p>",
-        table(
-            ["mass [kg]", *[f"{fmt(m)} % moisture" for m in moist]],
-            _mass_by_moisture(tab["pooled_rpm"], moist),
-        ),
+    )
+    ours = table(
+        ["mass [kg]", *[f"{fmt(m)} % moisture" for m in moist]],
+        _mass_by_moisture(tab["pooled_rpm"], moist),
+        caption="sandcal, from the trendlines",
     )
     if published is not None and len(published):
-        sec.add(_published_table4(published))
+        sec.add(f'<div class="row">{ours}\n{_published_table4(published)}</div>')
+        sec.add(
+            '<p class="note">The bundled campaign in raw/ was reconstructed from the '
+            "study's tables, so here the two agree by construction where the reconstruction "
+            "follows the study; with your own lab logs they are independent.</p>"
+        )
+    else:
+        sec.add(ours)
     sec.add(*_figs(figures, "table4"))
     if targets is not None and "pooled_rpm" in targets and pressure in targets["point"].values:
         corr = targets["pooled_rpm"].sel(point=pressure)
