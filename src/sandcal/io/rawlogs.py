@@ -531,6 +531,15 @@ def _fast_clock(data: bytes, n_rows: int) -> np.ndarray | None:
     # every byte offset of the body seen as the start of an 8-byte word: one
     # gather fetches a whole HH:MM:SS field, two a YYYY/MM/DD field
     words = np.ndarray(shape=(body.size - 7,), dtype="<u8", buffer=body, strides=(1,))
+    return _clock_words(words, c, n_rows)
+
+
+def _clock_words(words: np.ndarray, c: np.ndarray, n_rows: int) -> np.ndarray | None:
+    """ns since 1970 of each row from its date and time fields; None if one is bad.
+
+    *words* views the file body as an 8-byte word at every byte offset, *c* holds
+    the three comma positions of each row.
+    """
     clock = words[c[:, 1] + 1].view(np.uint8).reshape(n_rows, 8)
     d = clock.astype(np.int16) - _ZERO
     colon = _COLON - _ZERO
