@@ -237,3 +237,27 @@ def test_open_experiments_errors(tmp_path):
     xr.Dataset({"x": ("a", [1.0])}).to_netcdf(tmp_path / "other.nc")
     with pytest.raises(InputError, match="missing variable 'rpm'"):
         open_experiments(tmp_path / "other.nc")
+
+
+def test_interrupted_ingest_keeps_previous_file(good_nc, capsys, monkeypatch):
+    """Ctrl-C half-way: exit 130, the previous experiments.nc is untouched and no
+    temporary file is left; running the command again simply redoes it."""
+    path, _ = good_nc
+    before = path.read_bytes()
+    calls = {"n": 0}
+    real = rl.parse_tachometer
+
+    def interrupted(data, file="tachometer.csv"):
+        calls["n"] += 1
+        if calls["n"] == 2:
+            raise KeyboardInterrupt
+        return real(data, file=file)
+
+    monkeypatch.setattr(rl, "parse_tachometer", interrupted)
+    rc, _, err = _ingest(GOOD, path.parent, capsys)
+    assert rc == 130 and "interrupted" in err
+    assert path.read_bytes() == before
+    assert not list(path.parent.glob(".experiments.nc*"))
+    monkeypatch.setattr(rl, "parse_tachometer", real)
+    rc, _, _ = _ingest(GOOD, path.parent, capsys)
+    assert rc == 0
