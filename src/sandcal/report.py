@@ -67,6 +67,7 @@ figure { display: inline-block; margin: .5em 1em 1em 0; vertical-align: top; bac
 figure img { max-width: 100%; height: auto; display: block; }
 figcaption { font-size: .88em; color: #44505e; max-width: 640px; }
 .missing { background: #fff6d9; border-left: 4px solid #e0a800; padding: .6em 1em; }
+.scroll { overflow-x: auto; max-width: 100%; }
 .row { display: flex; flex-wrap: wrap; gap: 0 1.6em; align-items: flex-start; }
 .note { color: #44505e; font-size: .92em; }
 code { background: #eef2f6; padding: 0 .25em; border-radius: 3px; }
@@ -1071,13 +1072,19 @@ def _calibration_sections(cal, figures) -> list[Section]:
                     x = x.item()
                 if v in ("sim_rpm", "sim_rpm_se") and isinstance(x, float):
                     x = _r1(x)
+                elif v == "sim_mass" and isinstance(x, float):
+                    x = Cell(_coord_text(x))
+                elif v == "sim_sand_torque" and isinstance(x, float) and not math.isnan(x):
+                    x = round(x, 4) + 0.0
                 if isinstance(x, str) and v != "sim_key" and not x:
                     x = "–"
                 row.append(x)
             if "sim_status" in cal and str(cal["sim_status"].values[i]) != "ok":
-                row = [Cell(fmt(c), "bad") if not isinstance(c, Cell) else c for c in row]
+                row = [Cell(c.text if isinstance(c, Cell) else fmt(c), "bad") for c in row]
             rows.append(row)
-        runs.add(table(["#", *[h for _, h in cols]], rows, digits=4))
+        runs.add(
+            '<div class="scroll">' + table(["#", *[h for _, h in cols]], rows, digits=4) + "</div>"
+        )
     runs.add(*_figs(figures, "simulations"))
     return [mapping, mve, runs]
 
