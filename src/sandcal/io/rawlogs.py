@@ -555,9 +555,13 @@ def _clock_words(words: np.ndarray, c: np.ndarray, n_rows: int) -> np.ndarray | 
         return None
     head = words[c[:, 0] + 1]  # YYYY/MM/
     tail = words[c[:, 0] + 3]  # YY/MM/DD
-    hc, hu = pd.factorize(head)
-    tc, tu = pd.factorize(tail)
-    codes, uniques = pd.factorize(hc.astype(np.int64) * len(tu) + tc)
+    if (head == head[0]).all() and (tail == tail[0]).all():  # one day: the usual case
+        hu, tu = head[:1], tail[:1]
+        codes, uniques = np.zeros(n_rows, dtype=np.intp), np.zeros(1, dtype=np.int64)
+    else:
+        hc, hu = pd.factorize(head)
+        tc, tu = pd.factorize(tail)
+        codes, uniques = pd.factorize(hc.astype(np.int64) * len(tu) + tc)
     days = np.empty(len(uniques), dtype=np.int64)
     for k, u in enumerate(uniques):
         text = (
