@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import argparse
 import datetime as dt
+import json
 import os
 import platform
 import re
@@ -241,6 +242,8 @@ class Outcome:
     values: dict = field(default_factory=dict)
     quick: bool = False
     sources: dict = field(default_factory=dict)  # figure -> where it came from, if not the run
+    when: str = ""  # UTC time the benchmark finished
+    command: str = ""  # how the script was run
 
 
 def run_bench(bench: Bench, *, quick: bool, python: str = sys.executable) -> Outcome:
@@ -274,15 +277,16 @@ def run_bench(bench: Bench, *, quick: bool, python: str = sys.executable) -> Out
         # the script has no shortened mode: run it as it is
         return run_bench(replace(bench, quick_args=[], full_args=[]), quick=True)
     wall = time.perf_counter() - t0
+    command = " ".join(["python", f"benchmarks/{bench.script}", *cmd[2:]])
     output = res.stdout + ("\n" + res.stderr if res.stderr.strip() else "")
     status = "ok" if res.returncode == 0 else f"failed (exit {res.returncode})"
     values = {f.name: f.find(res.stdout) for f in bench.figures}
-    return Outcome(bench, status, output, wall, values, quick)
+    when = dt.datetime.now(dt.UTC).strftime("%Y-%m-%d %H:%M")
+    return Outcome(bench, status, output, wall, values, quick, when=when, command=command)
 
 
 def fill_from_calibration(o: Outcome, path: Path) -> None:
     """Take the figures the run did not measure from a finished calibration.nc."""
-    import json
 
     import xarray as xr
 
@@ -371,13 +375,26 @@ def table(rows_: list[tuple[str, ...]], header=("figure", "measured", "goal", "m
     return "\n".join(lines)
 
 
-def results_md(outcomes: list[Outcome], *, quick: bool, when: dt.datetime, note: str = "") -> str:
+DEFAULT_NOTE = (
+    "The cores of this machine are shared with other work (other people's tests and "
+    "LAMMPS runs), so every timing here is noisy and likely pessimistic; each script "
+    "takes the best or the median of a few repeats where it can."
+)
+
+
+def results_md(outcomes: list[Outcome], *, note: str = DEFAULT_NOTE) -> str:
+    """RESULTS.md: the table, the machine, and each benchmark's own output."""
     mach = machine()
+    whens = sorted(o.when for o in outcomes if o.when)
+    if not whens:
+        span = "(no time recorded)"
+    else:
+        span = whens[0] + (f" to {whens[-1]}" if whens[-1] != whens[0] else "")
     parts = [
         "# sandcal benchmark results",
         "",
-        f"Measured {when:%Y-%m-%d %H:%M} UTC with `python benchmarks/run.py"
-        f"{' --quick' if quick else ''}`. Each figure sits beside its goal.",
+        f"Measured {span} UTC with `python benchmarks/run.py` (the exact command of each "
+        "benchmark is under its output below). Each figure sits beside its goal.",
         "",
         table(rows(outcomes)),
         "",
@@ -391,7 +408,10 @@ def results_md(outcomes: list[Outcome], *, quick: bool, when: dt.datetime, note:
     parts += ["## Output of each benchmark", ""]
     for o in outcomes:
         parts += [
-            f"### {o.bench.name} (`benchmarks/{o.bench.script}`): {o.status}, {o.wall_s:.0f} s",
+            f"### {o.bench.name}: {o.status}, {o.wall_s:.0f} s, {o.when} UTC",
+            "",
+            f"`{o.command or 'benchmarks/' + o.bench.script}`"
+            + (f"; {', '.join(f'{k}: {v}' for k, v in o.sources.items())}" if o.sources else ""),
             "",
             "```",
             o.output.strip()[-6000:] or "(no output)",
@@ -399,6 +419,33 @@ def results_md(outcomes: list[Outcome], *, quick: bool, when: dt.datetime, note:
             "",
         ]
     return "\n".join(parts)
+
+
+def save_outcomes(outcomes: list[Outcome], path: Path) -> None:
+    data = {
+        o.bench.name: {
+            "status": o.status,
+            "output": o.output,
+            "wall_s": o.wall_s,
+            "values": o.values,
+            "quick": o.quick,
+            "sources": o.sources,
+            "when": o.when,
+            "command": o.command,
+        }
+        for o in outcomes
+    }
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text(json.dumps(data, indent=1))
+    os.replace(tmp, path)
+
+
+def load_outcomes(path: Path) -> dict[str, Outcome]:
+    if not path.is_file():
+        return {}
+    data = json.loads(path.read_text())
+    by_name = {b.name: b for b in BENCHES}
+    return {name: Outcome(by_name[name], **rec) for name, rec in data.items() if name in by_name}
 
 
 def main(argv=None) -> int:
@@ -433,6 +480,12 @@ def main(argv=None) -> int:
         "run that calibration (e.g. with --quick)",
     )
     ap.add_argument("--note", default="", help="a paragraph added under the machine")
+    ap.add_argument(
+        "--update",
+        action="store_true",
+        help="keep the earlier results (RESULTS.json) of the benchmarks not run now, and "
+        "write the table of all of them",
+    )
     args = ap.parse_args(argv)
 
     chosen = [b for b in BENCHES if not args.only or b.name in args.only]
@@ -452,15 +505,21 @@ def main(argv=None) -> int:
         outcomes.append(o)
     print()
     print(table(rows(outcomes)))
-    if args.output is None and not args.only:
+    if args.output is None and (not args.only or args.update):
         args.output = str(HERE / "RESULTS.md")
     if not args.no_write and args.output:
-        text = results_md(outcomes, quick=args.quick, when=dt.datetime.now(dt.UTC), note=args.note)
         out = Path(args.output)
+        store = out.with_suffix(".json")
+        if args.update:
+            merged = load_outcomes(store)
+            merged.update({o.bench.name: o for o in outcomes})
+            outcomes = [merged[b.name] for b in BENCHES if b.name in merged]
+        save_outcomes(outcomes, store)
+        text = results_md(outcomes, note=args.note or DEFAULT_NOTE)
         tmp = out.with_name(f".{out.name}.tmp")
         tmp.write_text(text)
         os.replace(tmp, out)
-        print(f"\nwrote {out}")
+        print(f"\nwrote {out} (and {store.name}, the figures and outputs as data)")
     return 0 if all(o.status == "ok" for o in outcomes) else 1
 
 

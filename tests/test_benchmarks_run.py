@@ -96,7 +96,24 @@ def test_table_marks_goals_met_and_missed(run, tmp_path):
     assert run.rows([bad])[0][3] == "**no**"
     missing = run.Outcome(bench, "missing")
     assert run.rows([missing])[0][1] == "not run (no script)"
-    md = run.results_md([ok], quick=False, when=run.dt.datetime(2026, 12, 13, 2, 30))
+    ok.when = "2026-12-13 02:30"
+    md = run.results_md([ok])
     assert "| ingest | 1,428,571 readings/s | ≥ 1 M readings/s | yes |" in md
-    assert "2026-12-13 02:30 UTC" in md
+    assert "Measured 2026-12-13 02:30 UTC" in md
     assert "CPU count" in md and "Python" in md
+    assert "shared with other work" in md
+
+
+def test_update_keeps_the_other_benchmarks(run, tmp_path):
+    ingest = next(b for b in run.BENCHES if b.name == "ingest")
+    dem = next(b for b in run.BENCHES if b.name == "dem")
+    store = tmp_path / "RESULTS.json"
+    first = run.Outcome(ingest, "ok", INGEST_OUT, 3.0, values(run, "ingest", INGEST_OUT))
+    run.save_outcomes([first], store)
+    back = run.load_outcomes(store)
+    assert back["ingest"].values == first.values and back["ingest"].output == INGEST_OUT
+    second = run.Outcome(dem, "ok", DEM_OUT, 9.0, values(run, "dem", DEM_OUT))
+    back.update({"dem": second})
+    md = run.results_md(list(back.values()))
+    assert "| ingest | 1,428,571 readings/s" in md
+    assert "| overhead vs bare `lmp` | 1.030 × | ≤ 1.05× | yes |" in md
