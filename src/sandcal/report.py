@@ -154,13 +154,6 @@ def table(
     return "\n".join(out)
 
 
-def _label(da, name: str | None = None) -> str:
-    """``long_name [units]`` of a DataArray or coordinate."""
-    long_name = da.attrs.get("long_name", name or da.name)
-    units = da.attrs.get("units", "")
-    return f"{long_name} [{units}]" if units and units != "1" else str(long_name)
-
-
 def missing(text: str, command: str | None = None) -> str:
     """A highlighted notice that a stage or a part of it has not been produced."""
     cmd = f" Run <code>{_e(command)}</code> to make it." if command else ""
@@ -223,10 +216,6 @@ def _figs(figures: Figures | None, key: str) -> list[str]:
     if not figures:
         return []
     return [figure_html(f, cap) for f, cap in figures.get(key, ())]
-
-
-def _values(da) -> list:
-    return [v.item() if isinstance(v, np.generic) else v for v in np.asarray(da.values).ravel()]
 
 
 def _coord_text(value) -> str:
@@ -614,31 +603,6 @@ def _table4_section(
             + "</details>"
         )
     return sec
-
-
-def _generic_tables(ds, names: Sequence[str], *, max_rows: int = 400) -> str:
-    """Tables of variables grouped by their dimensions (a fallback layout)."""
-    groups: dict[tuple, list[str]] = {}
-    for n in names:
-        if n in ds.variables:
-            groups.setdefault(tuple(ds[n].dims), []).append(n)
-    out = []
-    for dims, vars_ in groups.items():
-        sub = ds[vars_]
-        if not dims:
-            rows = [[_label(ds[v], v), _values(ds[v])[0]] for v in vars_]
-            out.append(table(["quantity", "value"], rows))
-            continue
-        df = sub.to_dataframe().reset_index()
-        df = df.dropna(how="all", subset=vars_)
-        header = [_label(ds[c], c) if c in ds.variables else c for c in df.columns]
-        rows = []
-        for rec in df.head(max_rows).itertuples(index=False):
-            rows.append([v if not isinstance(v, bytes) else v.decode() for v in rec])
-        out.append(table(header, rows))
-        if len(df) > max_rows:
-            out.append(f'<p class="note">{len(df) - max_rows} more rows not shown.</p>')
-    return "\n".join(out)
 
 
 def _provenance_section(datasets: Mapping, inputs: Mapping | None, versions: Mapping) -> Section:
