@@ -424,11 +424,23 @@ def ingest_folder(
     hide = None if show_progress else True
     raw_dir = Path(raw_dir)
     folders = rawlogs.find_sessions(raw_dir)
-    logs = []
-    for f in progress(folders, desc="lab sheets", unit="session", disable=hide):
-        lg = rawlogs.read_session(f, readings=False, display=f)
+
+    def lab_sheet(folder):
+        """Read one session.toml and regulator.csv (runs in a worker thread)."""
+        lg = rawlogs.read_session(folder, readings=False, display=folder)
         lg.steps = CompactSteps.of(lg.steps)  # small while the tachometer files are read
-        logs.append(lg)
+        return lg
+
+    with ThreadPoolExecutor(workers) as pool:
+        logs = list(
+            progress(
+                pool.map(lab_sheet, folders),
+                total=len(folders),
+                desc="lab sheets",
+                unit="session",
+                disable=hide,
+            )
+        )
     check_unique_sessions(logs)
     coords = campaign_coords(logs)
     names = {lg.folder: lg.folder.relative_to(raw_dir).as_posix() for lg in logs}
