@@ -403,3 +403,11 @@ def test_a_failed_simulation_is_highlighted(calibrated):
     assert '<td class="bad">failed</td>' in rows[3]
     assert sum('class="bad"' in r for r in rows) == 1
     assert "1 failed" in text_of(page, "simulations")
+
+
+def test_a_reconstructed_campaign_is_labelled_as_such():
+    ex = experiments()
+    assert "Reconstructed campaign, not measured data" not in build(experiments=ex)
+    ex["operator"] = (("moisture", "run"), np.full((2, 2), "unknown (reconstructed)"))
+    assert report.is_reconstructed(ex)
+    assert "Reconstructed campaign, not measured data" in text_of(build(experiments=ex), "summary")

@@ -239,6 +239,19 @@ def _isodate(value) -> str:
 # ---------------------------------------------------------------------------
 
 
+def is_reconstructed(ex) -> bool:
+    """Whether the sessions of *ex* declare themselves reconstructed (``sandcal synth``).
+
+    Looks for the word in the per-session text variables (operator, material,
+    notes) and in the attributes.
+    """
+    texts = [json.dumps({k: str(v) for k, v in ex.attrs.items()})]
+    for var in ex.data_vars.values():
+        if var.dtype.kind in "USO" and set(var.dims) <= {"moisture", "run"}:
+            texts.extend(str(v) for v in np.asarray(var.values).ravel())
+    return any("reconstructed" in t.lower() for t in texts)
+
+
 def _summary_section(ex) -> Section:
     sec = Section("summary", "Campaign summary")
     if ex is None:
@@ -253,13 +266,13 @@ def _summary_section(ex) -> Section:
     counts, freq = np.unique(per_step, return_counts=True)
     repeats = ", ".join(f"{int(c)} readings: {int(f)}" for c, f in zip(counts, freq, strict=True))
     sessions = int(ex["rpm"].notnull().any(("mass", "pressure", "repeat")).sum())
-    sec.add(
-        '<p class="note">The bundled campaign in <code>raw/</code> is reconstructed from the '
-        "published tables of the study (see <code>labdata/</code>); it is not a measured "
-        "data set. Your own lab logs go through exactly the same pipeline.</p>"
-        if "reconstructed" in json.dumps(dict(ex.attrs)).lower()
-        else "",
-    )
+    if is_reconstructed(ex):
+        sec.add(
+            '<p class="missing"><b>Reconstructed campaign, not measured data.</b> These lab '
+            "logs were reconstructed by <code>sandcal synth</code> from the study's published "
+            "tables (<code>labdata/</code>); the sessions say so themselves. Your own lab logs "
+            "go through exactly the same pipeline.</p>"
+        )
     facts = [
         ("sessions (moisture × run)", sessions),
         ("moisture contents [%]", ", ".join(_coord_text(v) for v in ex["moisture"].values)),
