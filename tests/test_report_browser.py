@@ -166,6 +166,7 @@ def test_full_report_of_the_bundled_campaign_renders_every_figure(bundled_proces
     for img in images:
         assert img["complete"] and img["w"] > 200 and img["h"] > 150, img
     assert "analytic stand-in simulator" in dom
+    assert "Reconstructed campaign, not measured data" in dom
     assert f"{n_sims} simulations used" in dom
     # a look at it: the screenshot is kept next to the page for a person to open
     shot = bundled_processed / "report" / "screenshot.png"
