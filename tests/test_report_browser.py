@@ -47,6 +47,7 @@ def chromium(args: list[str], tmp_path, timeout: float = 90) -> subprocess.Compl
         "--disable-component-update",
         "--disable-sync",
         "--hide-scrollbars",
+        "--disable-dev-shm-usage",
         f"--user-data-dir={tmp_path / 'chromium-profile'}",
         *args,
     ]
