@@ -36,6 +36,19 @@ def templates_hash() -> str:
     return h.hexdigest()[:16]
 
 
+def code_hash() -> str:
+    """sha256 (16 hex digits) over the model's Python modules, templates and defaults,
+    so that a change in how decks are built also changes the cache keys."""
+    h = hashlib.sha256()
+    root = resources.files(__package__)
+    names = sorted(p.name for p in root.iterdir() if p.name.endswith((".py", ".toml")))
+    for name in names:
+        h.update(name.encode())
+        h.update(root.joinpath(name).read_bytes())
+    h.update(templates_hash().encode())
+    return h.hexdigest()[:16]
+
+
 def _fmt(v) -> str:
     if isinstance(v, bool):
         return "1" if v else "0"
@@ -46,9 +59,42 @@ def _fmt(v) -> str:
     return str(v)
 
 
+COMMENTS = {
+    "E": "Young's modulus [Pa]",
+    "nu": "Poisson ratio",
+    "e_rest": "coefficient of restitution",
+    "mu_pp": "sliding friction sand-sand",
+    "mu_pw": "sliding friction sand-wall and sand-impeller",
+    "mu_roll": "rolling friction (EPSD2 mu_r)",
+    "k_roll": "rolling stiffness = 8 G* sqrt(R* delta) [N/m]",
+    "CED": "SJKR2 cohesion energy density [J/m^3]",
+    "R_drum": "drum radius [m]",
+    "skin": "neighbour skin [m]",
+    "dt": "time step [s]",
+    "T_stall": "motor stall torque [N m]",
+    "w0": "motor free speed 2 pi/period [rad/s]",
+    "c_fric": "bearing friction [N m s/rad]",
+    "k_hold": "holding damper against backward rotation [N m s/rad]",
+    "sample": "steps per time-series sample",
+    "batch": "steps per batch of the steady-state rule",
+    "W": "batches per window",
+    "k_se": "window means must agree within k_se standard errors",
+    "rtol": "... or within this fraction",
+    "atol": "... or within this many rpm",
+    "t_check": "earliest stop [s]",
+    "n_max": "maximum number of steps",
+    "n_sand": "sand spheres",
+    "seed": "random seed of the insertion",
+    "d_sand": "sand sphere diameter [m]",
+    "rho_sand": "sand density [kg/m^3]",
+    "rho_imp": "impeller sphere density giving the real moment of inertia [kg/m^3]",
+    "settle_speed": "settled below this rms speed [m/s]",
+}
+
+
 def header(values: dict[str, object], comments: dict[str, str] | None = None) -> str:
     """``variable`` lines: numbers as ``equal``, strings as ``string``."""
-    comments = comments or {}
+    comments = COMMENTS if comments is None else comments
     lines = ["# ---- parameters of this run (rendered by sandcal) ----"]
     width = max(len(k) for k in values)
     for k, v in values.items():

@@ -91,6 +91,7 @@ class Simulator:
             "config_hash": cf.config_hash(self.cfg),
             "lammps_version": engine.lammps_version(),
             "template_hash": deck.templates_hash(),
+            "code_hash": deck.code_hash(),
         }
 
     def estimate_cost(self, params: SimParams) -> float:
