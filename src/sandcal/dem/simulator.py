@@ -137,7 +137,7 @@ class Simulator:
                 "seed": params.seed,
                 "dt": self._fill_dt(params),
                 "sections": {k: c[k] for k in ("sand", "drum", "impeller", "fill")},
-                "templates": deck.templates_hash(),
+                "code": deck.code_hash(),
                 "lammps": engine.lammps_version(),
             }
         )
