@@ -199,3 +199,30 @@ def test_two_mpi_ranks_give_the_same_bed_and_a_steady_run(tmp_path, beds):
     assert one.ok and two.ok, (one.reason, two.reason)
     assert two.extra["n_sand"] == one.extra["n_sand"]
     assert two.rpm == pytest.approx(one.rpm, abs=4 * math.hypot(one.rpm_se, two.rpm_se) + 2)
+
+
+def test_saved_deck_reruns_by_hand_to_the_same_series(tmp_path, beds):
+    import shutil
+    import subprocess
+
+    from sandcal.io.lammps import read_ave_time
+
+    res = smoke(tmp_path, beds)(SimParams(mass=3.0, ced=5000.0, period=0.2, t_stall=3.0))
+    assert res.ok, res.reason
+    run = Path(res.workdir)
+    by_hand = tmp_path / "by_hand"
+    by_hand.mkdir()
+    for name in ("run.in", "contact.in", "cohesion.table"):
+        shutil.copy(run / name, by_hand / name)
+    subprocess.run(
+        engine.command("run.in", 1),
+        cwd=by_hand,
+        env=engine.lammps_env(),
+        check=True,
+        capture_output=True,
+        timeout=120,
+    )
+    names, ours = read_ave_time(run / "series.dat")
+    _, theirs = read_ave_time(by_hand / "series.dat")
+    assert names[:3] == ["TimeStep", "rpm", "T_motor"]
+    np.testing.assert_array_equal(ours, theirs)
