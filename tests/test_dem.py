@@ -127,9 +127,12 @@ def test_bed_mass_torque_balance_and_reuse(tmp_path, beds):
     assert abs(mean) <= 2 * se + 1e-3
     assert res.motor_torque - res.friction_torque - res.sand_torque == pytest.approx(mean)
     assert res.sand_torque > 0.1  # the paddle is in the sand at 10 kg
-    # the same bed is reused, never filled twice
+    # the rule inside LAMMPS stopped the run where the rule in Python finds steady state
+    assert res.steady and res.extra["halted_early"]
+    assert res.extra["t_end"] < sim.cfg["steady"]["t_max"]
+    # the same bed is reused, never filled twice (also by a retry at a smaller step)
     mtime = (bed / "bed.restart").stat().st_mtime_ns
-    again = sim(SimParams(mass=10.0, ced=0.0, period=0.25, t_stall=3.0, seed=3))
+    again = sim(SimParams(mass=10.0, ced=0.0, period=0.25, t_stall=3.0, seed=3, dt_scale=0.8))
     assert again.ok and (bed / "bed.restart").stat().st_mtime_ns == mtime
     assert again.extra["fill_wall_s"] == res.extra["fill_wall_s"]
     # the deck is saved next to the results

@@ -126,7 +126,9 @@ class Simulator:
 
     # --- bed ------------------------------------------------------------------
     def _fill_dt(self, params: SimParams) -> float:
-        return cf.timestep(self.cfg, min(1.0, params.dt_scale))[0]
+        """The fill always runs at the preset's time step (``dt_scale`` applies to
+        the run only), so a retry at a smaller step reuses the same bed."""
+        return cf.timestep(self.cfg, 1.0)[0]
 
     def _bed_key(self, params: SimParams) -> str:
         c = self.cfg
