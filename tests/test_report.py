@@ -405,6 +405,15 @@ def test_a_failed_simulation_is_highlighted(calibrated):
     assert "1 failed" in text_of(page, "simulations")
 
 
+@pytest.mark.slow
+def test_parameters_at_the_search_bound_are_named(calibrated):
+    cal = calibrated.copy()
+    cal.attrs["at_search_bound"] = '["ced 4 %"]'
+    txt = text_of(build(calibration=cal), "mappings")
+    assert "At the bound of the search, so without a standard error: ced 4 %." in txt
+    assert "At the bound" not in text_of(build(calibration=calibrated), "mappings")
+
+
 def test_a_reconstructed_campaign_is_labelled_as_such():
     ex = experiments()
     assert "Reconstructed campaign, not measured data" not in build(experiments=ex)

@@ -937,6 +937,14 @@ def _calibration_sections(cal, figures) -> list[Section]:
                 caption="Cohesion energy density per moisture content (stage 3)",
             )
         )
+    bound = _json_attr(cal, "at_search_bound", []) or []
+    if bound:
+        mapping.add(
+            '<p class="missing">At the bound of the search, so without a standard error: '
+            + _e(", ".join(str(b) for b in bound))
+            + ". The model cannot reach the experimental rpm there within the allowed range "
+            "(for CED: it cannot slow the sand enough).</p>"
+        )
     mapping.add(
         _mapping_table(cal, "period", best.get("period"), "pressure [kPa]"),
         _mapping_table(cal, "t_stall", best.get("t_stall"), "pressure [kPa]"),
