@@ -100,6 +100,18 @@ BENCHES = [
                 fmt="{:,.0f}",
             ),
             Figure(
+                "ingest, best warm run",
+                [rf"best warm run:\s*{_NUM}"],
+                "readings/s",
+                fmt="{:,.0f}",
+            ),
+            Figure(
+                "ingest, CPU time per reading (all threads)",
+                [rf"CPU time per reading:\s*{_NUM}\s*us"],
+                "µs",
+                fmt="{:.2f}",
+            ),
+            Figure(
                 "ingest, peak memory (tracemalloc)",
                 [rf"peak memory[^\n]*?:\s*{_NUM}\s*MB", rf"peak[^\n]*?{_NUM}\s*MB"],
                 "MB",

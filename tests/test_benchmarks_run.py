@@ -26,6 +26,7 @@ synth: 200 sessions written in 12.3 s
 ingest: 2000000 readings; cold run 1.61 s, warm runs [1.4, 1.38, 1.45] s
 ingest speed (median of warm runs): 1,428,571 readings/s
 best warm run: 1,449,275; cold run: 1,242,236 (per second)
+CPU time per reading: 0.95 us (all threads; 2 CPUs, load average 1.2 before the timed runs)
 dense arrays (rpm + reading_time, dims (100, 20, 100, 2, 5)): 32.0 MB
 peak memory (tracemalloc, during ingest): 11.5 MB
 process peak resident size (whole benchmark, incl. synth): 410 MiB
@@ -60,6 +61,8 @@ def values(run, name, output):
 def test_ingest_figures(run):
     v = values(run, "ingest", INGEST_OUT)
     assert v["ingest"] == 1_428_571
+    assert v["ingest, best warm run"] == 1_449_275
+    assert v["ingest, CPU time per reading (all threads)"] == 0.95
     assert v["ingest, peak memory (tracemalloc)"] == 11.5
     assert v["ingest, size of the dense arrays"] == 32.0
 
