@@ -498,8 +498,23 @@ def main(argv=None) -> int:
         help="keep the earlier results (RESULTS.json) of the benchmarks not run now, and "
         "write the table of all of them",
     )
+    ap.add_argument(
+        "--rewrite",
+        action="store_true",
+        help="run nothing: write RESULTS.md again from RESULTS.json (e.g. with a new --note)",
+    )
     args = ap.parse_args(argv)
 
+    if args.rewrite:
+        out = Path(args.output or HERE / "RESULTS.md")
+        outcomes = list(load_outcomes(out.with_suffix(".json")).values())
+        if not outcomes:
+            print(f"no {out.with_suffix('.json')} to rewrite from", file=sys.stderr)
+            return 2
+        out.write_text(results_md(outcomes, note=args.note or DEFAULT_NOTE))
+        print(table(rows(outcomes)))
+        print(f"\nwrote {out}")
+        return 0
     chosen = [b for b in BENCHES if not args.only or b.name in args.only]
     outcomes = []
     for b in chosen:
