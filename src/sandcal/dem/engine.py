@@ -194,6 +194,8 @@ def run_lammps(
         raise
     finally:
         timer.cancel()
+        if proc.stdout is not None:
+            proc.stdout.close()
     return Completed(
         returncode=proc.returncode,
         wall_s=time.perf_counter() - t0,

@@ -392,30 +392,34 @@ def parse_regulator(data: bytes, file="regulator.csv") -> Steps:
     )
 
 
+_TZ_SUFFIX = r"(?:Z|[+-]\d\d:?\d\d)$"
+
+
 def _regulator_fast(data: bytes) -> Steps | None:
     """Parse a well-formed lab sheet quickly; None if anything looks off (the
     checking path then finds and reports the problem)."""
-    import warnings
-
+    # No warnings-as-errors here: ``warnings.catch_warnings`` is not thread-safe
+    # and ingest parses sessions in threads. Without ``index_col=False`` a row with
+    # too many fields raises ParserError; a time zone is caught by the regex.
     try:
-        with warnings.catch_warnings():
-            warnings.simplefilter("error")
-            df = pd.read_csv(
-                io.BytesIO(data),
-                dtype={
-                    "time": object,
-                    "added_mass_kg": np.float64,
-                    "pressure_kPa": np.float64,
-                    "note": object,
-                },
-                keep_default_na=False,
-                skip_blank_lines=False,
-                index_col=False,
-                engine="c",
-            )
-        with warnings.catch_warnings():
-            warnings.simplefilter("error")  # numpy warns on a time zone: not local time
-            tns = np.array(df["time"].to_numpy(), dtype="datetime64[ns]")
+        df = pd.read_csv(
+            io.BytesIO(data),
+            dtype={
+                "time": object,
+                "added_mass_kg": np.float64,
+                "pressure_kPa": np.float64,
+                "note": object,
+            },
+            keep_default_na=False,
+            skip_blank_lines=False,
+            engine="c",
+        )
+        if list(df.columns) != ["time", "added_mass_kg", "pressure_kPa", "note"]:
+            return None
+        times = df["time"].astype(str)
+        if times.str.contains(_TZ_SUFFIX, regex=True).any():
+            return None  # a time zone: not local time; the checking path reports it
+        tns = np.array(times.to_numpy(), dtype="datetime64[ns]")
     except (ValueError, TypeError, Warning, pd.errors.ParserError, UnicodeDecodeError):
         return None
     mass = df["added_mass_kg"].to_numpy()
