@@ -301,6 +301,7 @@ def test_baselines_list_each_sessions_initial_state_and_the_spread(fitted):
 @pytest.mark.slow
 def test_make_figures_draws_the_fit_figures(fitted):
     ex, tr = fitted
+    open_before = set(plt.get_fignums())  # other tests may leave figures open
     figs = report.make_figures(ex, tr, None)
     n_moist = tr.sizes["moisture"]
     assert len(figs["trendlines"]) == 2 * n_moist  # as read and corrected
@@ -308,7 +309,7 @@ def test_make_figures_draws_the_fit_figures(fitted):
     for f in figs.values():
         for png, _ in f:
             assert png[:8] == b"\x89PNG\r\n\x1a\n"
-    assert not plt.get_fignums()  # drawn, encoded and closed
+    assert set(plt.get_fignums()) <= open_before  # drawn, encoded and closed
     page = build(experiments=ex, trendlines=tr, figures=figs)
     assert page.count("<img ") == 2 * n_moist + 2
 

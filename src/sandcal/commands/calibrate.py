@@ -131,20 +131,14 @@ def _figures(ds, figdir: Path) -> list[Path]:
     import matplotlib
 
     matplotlib.use("Agg", force=False)
-    import matplotlib.pyplot as plt
 
     from .. import plot_calibration as pc
-    from ..io.atomic import atomic_path
+    from ..io.netcdf import save_figure
 
     out = []
 
     def save(ax, name):
-        fig = ax.figure
-        fig.tight_layout()
-        with atomic_path(figdir / name, suffix=".png") as tmp:
-            fig.savefig(tmp, dpi=110, format="png")
-        plt.close(fig)
-        out.append(figdir / name)
+        out.append(save_figure(ax, figdir / name))
 
     save(pc.plot_period(ds), "calibration_period.png")
     save(pc.plot_ced(ds), "calibration_ced.png")

@@ -12,19 +12,27 @@ HELP = "run ingest -> fit -> calibrate -> report on the bundled data"
 
 
 def add_arguments(p):
-    p.add_argument("raw", nargs="?", default="raw", help="folder of lab-log sessions (default raw/)")
+    p.add_argument(
+        "raw", nargs="?", default="raw", help="folder of lab-log sessions (default raw/)"
+    )
     p.add_argument("--processed", default="processed", help="output folder (default processed/)")
     p.add_argument(
-        "--preset", default="fast", choices=["smoke", "fast", "report"],
+        "--preset",
+        default="fast",
+        choices=["smoke", "fast", "report"],
         help="DEM preset for the calibration (default fast)",
     )
     p.add_argument("--points", default="300,400,500", help="pressure points [kPa]")
     p.add_argument(
-        "--workers", type=int, default=2,
+        "--workers",
+        type=int,
+        default=2,
         help="simulations run side by side (default 2: one per core of a 2-core machine)",
     )
     p.add_argument(
-        "--simulator", default="dem", choices=["dem", "standin"],
+        "--simulator",
+        default="dem",
+        choices=["dem", "standin"],
         help="dem: LAMMPS (default); standin: the analytic stand-in, a quick dry rehearsal",
     )
     p.add_argument("--skip-calibrate", action="store_true", help="stop after fit (no LAMMPS)")
@@ -39,8 +47,18 @@ def steps(args) -> list[list[str]]:
     ]
     if not args.skip_calibrate:
         plan.append(
-            ["calibrate", *out, "--points", args.points, "--preset", args.preset,
-             "--workers", str(args.workers), "--simulator", args.simulator]
+            [
+                "calibrate",
+                *out,
+                "--points",
+                args.points,
+                "--preset",
+                args.preset,
+                "--workers",
+                str(args.workers),
+                "--simulator",
+                args.simulator,
+            ]
         )
     plan.append(["report", *out])
     return plan

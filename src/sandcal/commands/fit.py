@@ -140,21 +140,15 @@ def write_figures(trend, figdir: Path, at: float | None = None) -> list[Path]:
     import matplotlib
 
     matplotlib.use("Agg", force=False)
-    import matplotlib.pyplot as plt
 
     from .. import plot
     from ..fit import rpm_at
-    from ..io.atomic import atomic_path
+    from ..io.netcdf import save_figure
 
     out = []
 
     def save(ax, name):
-        fig = ax.figure
-        fig.tight_layout()
-        with atomic_path(figdir / name, suffix=".png") as tmp:
-            fig.savefig(tmp, dpi=110, format="png")
-        plt.close(fig)
-        out.append(figdir / name)
+        out.append(save_figure(ax, figdir / name))
 
     for m in trend["moisture"].values:
         save(plot.plot_trendlines(trend, m), f"trendlines_{float(m):g}pct.png")

@@ -11,6 +11,7 @@ import xarray as xr
 
 from ..errors import InputError
 from .atomic import atomic_path, write_text_atomic
+from .netcdf import open_product
 
 PRODUCT = "sandcal calibration"
 
@@ -43,13 +44,7 @@ def open_calibration(path) -> xr.Dataset:
         If the file is missing or is not a sandcal calibration file.
     """
     path = Path(path)
-    if not path.is_file():
-        raise InputError("no calibration file here; run 'sandcal calibrate' first", file=path)
-    try:
-        with xr.open_dataset(path, engine="netcdf4") as ds:
-            ds = ds.load()
-    except (OSError, ValueError) as exc:
-        raise InputError(f"not a netCDF file ({type(exc).__name__}: {exc})", file=path) from None
+    ds = open_product(path, what="calibration", hint="run 'sandcal calibrate' first")
     if ds.attrs.get("product") != PRODUCT:
         raise InputError("not a sandcal calibration file", file=path, value=ds.attrs.get("product"))
     return ds

@@ -18,8 +18,8 @@ import numpy as np
 import xarray as xr
 
 from .. import schema as S
-from ..errors import InputError
 from .atomic import atomic_path
+from .netcdf import open_product
 
 TIME_UNITS = "seconds since 1970-01-01 00:00:00"
 TIME_CALENDAR = "proleptic_gregorian"
@@ -154,14 +154,6 @@ def open_experiments(path) -> xr.Dataset:
         If the file is missing, is not netCDF, or is not an experiments file.
     """
     path = Path(path)
-    if not path.is_file():
-        raise InputError("no experiments file here; run 'sandcal ingest raw/' first", file=path)
-    try:
-        with xr.open_dataset(path, engine="netcdf4") as ds:
-            ds = ds.load()
-    except (OSError, ValueError) as exc:
-        raise InputError(
-            f"not a netCDF experiments file ({type(exc).__name__}: {exc})", file=path
-        ) from None
+    ds = open_product(path, what="experiments", hint="run 'sandcal ingest raw/' first")
     S.check(ds, S.EXPERIMENTS, source=os.fspath(path))
     return ds

@@ -11,6 +11,7 @@ import xarray as xr
 from .. import schema as S
 from ..errors import InputError
 from .atomic import atomic_path, write_netcdf_atomic
+from .netcdf import open_product
 
 #: ``product`` attribute that marks a sandcal trendlines file.
 PRODUCT = "sandcal trendlines"
@@ -53,15 +54,7 @@ def open_trendlines(path) -> xr.Dataset:
         file (foreign netCDF, missing variables, wrong dimensions).
     """
     path = Path(path)
-    if not path.is_file():
-        raise InputError("no trendlines file here; run 'sandcal fit' first", file=path)
-    try:
-        with xr.open_dataset(path, engine="netcdf4") as ds:
-            ds = ds.load()
-    except (OSError, ValueError) as exc:
-        raise InputError(
-            f"not a netCDF trendlines file ({type(exc).__name__}: {exc})", file=path
-        ) from None
+    ds = open_product(path, what="trendlines", hint="run 'sandcal fit' first")
     if ds.attrs.get("product") != PRODUCT:
         raise InputError(
             "not a sandcal trendlines file (no attribute product = 'sandcal trendlines')",
