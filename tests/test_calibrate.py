@@ -291,3 +291,21 @@ def test_contact_rule_selects_masses_by_measured_regime(targets):
     )
     pr = select_targets(t, masses="contact", moistures=[0.0, 2.0])
     assert pr.masses == {0.0: [0.0, 10.0], 2.0: [0.0, 10.0]}
+
+
+def test_moist_sand_faster_than_dry_model_is_flagged_at_the_lower_bound(targets):
+    # 2 % targets 40 rpm above what the stand-in gives even without cohesion:
+    # the best CED is 0, where a symmetric standard error means nothing
+    t = targets.copy(deep=True)
+    moist = t["moisture"] == 2.0
+    heavy = t["mass"] > 0
+    for name in ("rpm", "pooled_rpm"):
+        t[name] = t[name].where(~(moist & heavy), t[name] + 40.0)
+    out = calibrate(t, SIM)
+    ced2 = float(out.ced.sel(moisture=2.0))
+    assert ced2 <= 1e-3 * Settings().ced_max
+    assert np.isnan(float(out.ced_se.sel(moisture=2.0)))
+    flagged = json.loads(out.attrs["at_search_bound"])
+    assert "ced 2 % (lower bound)" in flagged
+    # the 4 % estimate is untouched by the flag and keeps its error
+    assert float(out.ced_se.sel(moisture=4.0)) > 0

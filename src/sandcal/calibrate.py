@@ -1088,7 +1088,9 @@ def fit_mapping(x, y, se, models):
     Returns a dict name -> (coef, coef_se, chi2, aic) or None where the model has
     as many parameters as points (AIC = chi2 + 2k).
     """
-    from scipy.optimize import curve_fit
+    import warnings
+
+    from scipy.optimize import OptimizeWarning, curve_fit
 
     x = np.asarray(x, float)
     y = np.asarray(y, float)
@@ -1108,10 +1110,14 @@ def fit_mapping(x, y, se, models):
         else:
             p0 = [float(np.sum(x * y) / np.sum(x * x))]
         try:
-            coef, cov = curve_fit(f, x, y, p0=p0, sigma=se, absolute_sigma=True, maxfev=20000)
+            with warnings.catch_warnings():
+                # a degenerate fit returns an infinite covariance; reported as NaN below
+                warnings.simplefilter("ignore", OptimizeWarning)
+                coef, cov = curve_fit(f, x, y, p0=p0, sigma=se, absolute_sigma=True, maxfev=20000)
         except (RuntimeError, ValueError):
             out[name] = None
             continue
+        cov = np.where(np.isfinite(cov), cov, np.nan)
         chi2 = float(np.sum(((f(x, *coef) - y) / se) ** 2))
         out[name] = (coef, np.sqrt(np.diag(cov)), chi2, chi2 + 2 * k)
     return out
@@ -1144,6 +1150,29 @@ def assemble(st: _State, wall_s: float, targets):
             )
             se[("ced", m)] = float("nan")
             at_bound.append(f"ced {m:g} %")
+        elif m > 0 and e <= 1e-3 * st.settings.ced_max:
+            log.warning(
+                "CED at %g %% is at the lower search bound (%g J/m^3): even without "
+                "cohesion the model is not faster than the measurements; its standard "
+                "error is undefined",
+                m,
+                e,
+            )
+            se[("ced", m)] = float("nan")
+            at_bound.append(f"ced {m:g} % (lower bound)")
+    for (name, key), v in list(se.items()):
+        fixed = name == "ced" and key == 0.0  # CED = 0 for dry sand by definition
+        if not fixed and np.isfinite(v) and v <= 0.0:
+            # the solution did not move under any perturbation of the targets: the
+            # model's response is flat or jumps (e.g. stall vs clearing) near it
+            log.warning(
+                "%s at %g: the model's response is flat or discontinuous there, so its "
+                "standard error is undefined (reported as NaN)",
+                name,
+                key,
+            )
+            se[(name, key)] = float("nan")
+            at_bound.append(f"{name} {key:g} (undefined error)")
     pts = np.array(pr.points)
     moist = np.array(pr.moistures)
     masses = np.array(sorted({m for ms in pr.masses.values() for m in ms}))
