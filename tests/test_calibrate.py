@@ -153,6 +153,34 @@ def test_rerun_hits_the_cache(tmp_path, targets):
     np.testing.assert_allclose(again.ced.values, first.ced.values)
 
 
+class Jittery(Counting):
+    """Finishes runs in a scrambled order, as parallel LAMMPS runs do."""
+
+    def __init__(self, sim):
+        super().__init__(sim)
+        self.rng = np.random.default_rng(7)
+
+    def __call__(self, p):
+        import time
+
+        time.sleep(float(self.rng.uniform(0, 0.004)))
+        return super().__call__(p)
+
+
+@pytest.mark.slow
+def test_rerun_after_parallel_run_repeats_nothing(tmp_path, targets):
+    # the order in which parallel runs finish must not steer the solve, or a
+    # rerun from the cache would ask for new simulations
+    cache = tmp_path / "runs"
+    first = calibrate(targets, Jittery(SIM), cache=cache, workers=4)
+    sim = Counting(SIM)
+    again = calibrate(targets, sim, cache=cache, workers=1)
+    assert sim.calls == 0
+    assert again.attrs["n_simulations_new"] == 0
+    np.testing.assert_allclose(again.ced.values, first.ced.values)
+    np.testing.assert_allclose(again.period.values, first.period.values)
+
+
 @pytest.mark.slow
 def test_kill_mid_run_then_resume_repeats_no_finished_run(tmp_path, targets):
     cache = tmp_path / "runs"

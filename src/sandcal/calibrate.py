@@ -783,7 +783,10 @@ class _State:
     rounds: int = 0
 
     def records(self):
-        return list(self.runner.records.values())
+        """All runs in a canonical order (by cache key), so the surrogate and the
+        solve do not depend on the order in which parallel runs finished; a rerun
+        from the cache then retraces the same path and repeats nothing."""
+        return [self.runner.records[k] for k in sorted(self.runner.records)]
 
     def refresh(self):
         recs = self.records()
@@ -816,7 +819,7 @@ class _State:
         parameters, its predicted drift [1/min], or (None, inf)."""
         target = self.theta.params(key[0], key[1], key[2], self.settings.seed)
         best, drift = None, math.inf
-        for r in self.runner.records.values():
+        for r in self.records():
             if key not in r.tags or not r.ok or r.replicate_of:
                 continue
             if r.key == self.runner.key(target) or r.params == target:
