@@ -1155,9 +1155,9 @@ def assemble(st: _State, wall_s: float, targets):
             at_bound.append(f"ced {m:g} %")
         elif m > 0 and e <= 1e-3 * st.settings.ced_max:
             log.warning(
-                "CED at %g %% is at the lower search bound (%g J/m^3): even without "
-                "cohesion the model is not faster than the measurements; its standard "
-                "error is undefined",
+                "CED at %g %% is at the lower search bound (%g J/m^3): no cohesion "
+                "improves the fit (the model's response to CED is flat or jumps, e.g. "
+                "between stalling and clearing the sand); its standard error is undefined",
                 m,
                 e,
             )
