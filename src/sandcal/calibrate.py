@@ -1012,27 +1012,25 @@ def _uncertainty(st: _State):
     def vec(th):
         return np.array([getattr(th, n)[k] for n, k in names])
 
+    def solved(yy, bb):
+        return vec(_solve(st.problem, st.S, yy, bb, sig, st.settings, theta, st.wet_open, True))
+
+    def shifted(d, key, h):
+        out = dict(d)
+        out[key] += h
+        return out
+
     v0 = vec(theta)
     var = np.zeros(v0.size)
+    # central differences of the solution w.r.t. each target and each baseline,
+    # weighted by that input's standard error
     for key in list(y):
         h = 0.25 * sig[key]
-        yp, ym = dict(y), dict(y)
-        yp[key] += h
-        ym[key] -= h
-        d = (
-            vec(_solve(st.problem, st.S, yp, ybase, sig, st.settings, theta, st.wet_open, True))
-            - vec(_solve(st.problem, st.S, ym, ybase, sig, st.settings, theta, st.wet_open, True))
-        ) / (2 * h)
+        d = (solved(shifted(y, key, h), ybase) - solved(shifted(y, key, -h), ybase)) / (2 * h)
         var += (d * sig[key]) ** 2
     for p in st.problem.points:
         h = 0.25 * max(st.problem.base_se[p], 1e-3)
-        bp, bm = dict(ybase), dict(ybase)
-        bp[p] += h
-        bm[p] -= h
-        d = (
-            vec(_solve(st.problem, st.S, y, bp, sig, st.settings, theta, st.wet_open, True))
-            - vec(_solve(st.problem, st.S, y, bm, sig, st.settings, theta, st.wet_open, True))
-        ) / (2 * h)
+        d = (solved(y, shifted(ybase, p, h)) - solved(y, shifted(ybase, p, -h))) / (2 * h)
         var += (d * st.problem.base_se[p]) ** 2
     se = np.sqrt(var)
     # chi^2 per stage on the surrogate at the solution

@@ -257,20 +257,9 @@ def york_lines(
     b = np.where(np.isfinite(ols["slope"]), ols["slope"], 0.0)
     conv = np.zeros(K.shape, bool)
     it = 0
-    with np.errstate(invalid="ignore", divide="ignore"):
-        for it in range(1, max_iter + 1):  # noqa: B007
-            W = np.where(has, 1.0 / (vy + b[..., None] ** 2 * vx), 0.0)
-            Ws = W.sum(axis=-1)
-            xb = (W * x).sum(axis=-1) / Ws
-            yb = (W * y).sum(axis=-1) / Ws
-            U = x - xb[..., None]
-            V = y - yb[..., None]
-            beta = W * (U * vy + b[..., None] * V * vx)
-            b_new = (W * beta * V).sum(axis=-1) / (W * beta * U).sum(axis=-1)
-            conv = np.abs(b_new - b) <= rtol * np.maximum(np.abs(b_new), 1e-12)
-            b = np.where(np.isfinite(b_new), b_new, b)
-            if conv[K >= min_steps].all():
-                break
+
+    def terms(b):
+        # York (2004) weights, weighted means, centred data and beta at slope b
         W = np.where(has, 1.0 / (vy + b[..., None] ** 2 * vx), 0.0)
         Ws = W.sum(axis=-1)
         xb = (W * x).sum(axis=-1) / Ws
@@ -278,6 +267,17 @@ def york_lines(
         U = x - xb[..., None]
         V = y - yb[..., None]
         beta = W * (U * vy + b[..., None] * V * vx)
+        return W, Ws, xb, yb, U, V, beta
+
+    with np.errstate(invalid="ignore", divide="ignore"):
+        for it in range(1, max_iter + 1):  # noqa: B007
+            W, _, _, _, U, V, beta = terms(b)
+            b_new = (W * beta * V).sum(axis=-1) / (W * beta * U).sum(axis=-1)
+            conv = np.abs(b_new - b) <= rtol * np.maximum(np.abs(b_new), 1e-12)
+            b = np.where(np.isfinite(b_new), b_new, b)
+            if conv[K >= min_steps].all():
+                break
+        W, Ws, xb, yb, U, V, beta = terms(b)
         a = yb - b * xb
         xadj = xb[..., None] + beta
         xadj_m = (W * xadj).sum(axis=-1) / Ws
