@@ -206,7 +206,7 @@ def summary_text(ds) -> str:
 
 def run(args) -> int:
     from ..calibrate import Settings, calibrate, plan
-    from ..errors import InputError, WorkError
+    from ..errors import InputError
     from ..io.calibration import write_calibration, write_model_vs_experiment
     from ..io.trendlines import open_trendlines
     from ..runcache import RunCache
@@ -223,25 +223,21 @@ def run(args) -> int:
     trend = open_trendlines(
         Path(args.trendlines) if args.trendlines else processed / "trendlines.nc"
     )
-    try:
-        from ..fit import calibration_targets
-    except ImportError as exc:  # pragma: no cover
-        raise WorkError(f"the fit stage is not available ({exc})") from None
+    from ..fit import calibration_targets
+
     targets = calibration_targets(trend, points)
     sim = _simulator(args, processed)
     guess = args.t_stall_guess or getattr(sim, "t_stall_guess", None) or 5.0
     settings = Settings(t_stall_guess=float(guess), max_runs=args.max_runs, seed=args.seed)
-    cache = RunCache(processed / "cache" / "runs")
+    common = dict(
+        points=points,
+        moistures=moistures,
+        masses=masses,
+        cache=RunCache(processed / "cache" / "runs"),
+        settings=settings,
+    )
     if args.dry_run:
-        rows = plan(
-            targets,
-            sim,
-            points=points,
-            moistures=moistures,
-            masses=masses,
-            cache=cache,
-            settings=settings,
-        )
+        rows = plan(targets, sim, **common)
         print(
             f"{'phase':<22} {'moist %':>7} {'mass kg':>7} {'point':>6} {'period s':>9} "
             f"{'T_stall':>8} {'cost s':>8}  status"
@@ -268,17 +264,7 @@ def run(args) -> int:
 
         client = Client(args.scheduler)
     try:
-        ds = calibrate(
-            targets,
-            sim,
-            points=points,
-            moistures=moistures,
-            masses=masses,
-            cache=cache,
-            workers=args.workers,
-            client=client,
-            settings=settings,
-        )
+        ds = calibrate(targets, sim, workers=args.workers, client=client, **common)
     finally:
         if client is not None:
             client.close()
