@@ -61,10 +61,10 @@ def _two_spheres(tmp_path, ced: float, gap: float) -> float:
     tmp_path.mkdir(parents=True, exist_ok=True)
     sim = Simulator("smoke", workdir=tmp_path)
     values = sim._common_values(ced, 1e-5)
-    blocks = deck.pair_blocks(ced, "cohesion.table", 2 * r)
+    blocks = deck.pair_blocks("cohesion.table", 2 * r)
     (tmp_path / "contact.in").write_text(deck.render("contact.in", **blocks))
-    if ced > 0:
-        (tmp_path / "cohesion.table").write_text(deck.cohesion_table(ced, r, r))
+    # the table is for CED = 1: the deck's CED variable is the live one
+    (tmp_path / "cohesion.table").write_text(deck.cohesion_table(1.0, r, r))
     text = f"""{deck.header(values)}
 units si
 atom_style sphere
@@ -94,8 +94,11 @@ def test_two_spheres_hertz_and_sjkr2_cohesion(tmp_path):
     delta, ced = 1e-4, 9000.0
     # Hertz: F = 4/3 E* sqrt(R* delta) delta, E* = E / 2(1 - nu^2), R* = r/2
     hertz = 4 / 3 * e / (2 * (1 - nu**2)) * math.sqrt(r / 2 * delta) * delta
-    # SJKR2: F = CED 2 pi (2 r r / 2r) delta, attractive
-    coh = ced * 2 * math.pi * r * delta
+    # SJKR2: F = CED' 2 pi (2 r r / 2r) delta, attractive, with the deck's
+    # CED' = CED r / r_ref (the Bond number kept across sphere sizes)
+    scale = r / cfg["sand"]["ced_reference_radius"]
+    assert scale == pytest.approx(cf.cohesion_scale(cfg))
+    coh = ced * scale * 2 * math.pi * r * delta
     f0 = _two_spheres(tmp_path / "a", 0.0, -delta)
     f1 = _two_spheres(tmp_path / "b", ced, -delta)
     assert f0 == pytest.approx(hertz, rel=1e-5)

@@ -5,9 +5,11 @@ import pytest
 
 from sandcal.dem.config import (
     bed_depth,
+    cohesion_scale,
     impeller_density,
     impeller_spheres,
     n_particles,
+    particle_density,
     particle_mass,
     rayleigh_time,
     resolve,
@@ -101,14 +103,44 @@ def test_rolling_stiffness_matches_epsd2_kt():
     )
 
 
-def test_particle_count_and_bed_depth():
-    cfg = resolve("report")
-    mp = 2700 * 4 / 3 * np.pi * 0.003**3
-    assert particle_mass(cfg) == pytest.approx(mp)
-    assert n_particles(10.0, cfg) == round(10.0 / mp)
-    # 7.5 kg at packing 0.6 in a 455 mm drum: ~28 mm, just below the paddle
-    assert bed_depth(7.5, cfg) == pytest.approx(7.5 / (1620 * np.pi * 0.2275**2))
-    assert bed_depth(7.5, cfg) < cfg["impeller"]["clearance"]
+def test_particle_density_from_bulk_density_and_bed_depth():
+    area = np.pi * 0.2275**2
+    for preset in ("report", "fast", "smoke"):
+        cfg = resolve(preset)
+        phi, bulk = cfg["sand"]["packing_fraction"], cfg["sand"]["bulk_density"]
+        r = cfg["sand"]["radius"]
+        # rho_p = rho_bulk / phi, so that N spheres of mass m stand m / (rho_bulk A) high
+        assert particle_density(cfg) == pytest.approx(bulk / phi)
+        mp = bulk / phi * 4 / 3 * np.pi * r**3
+        assert particle_mass(cfg) == pytest.approx(mp)
+        assert n_particles(10.0, cfg) == round(10.0 / mp)
+        assert bed_depth(10.0, cfg) == pytest.approx(10.0 / (bulk * area))
+        # a run's bulk density (moist sand bulks) overrides the default
+        assert particle_density(cfg, 1300.0) == pytest.approx(1300.0 / phi)
+        assert bed_depth(7.5, cfg, 1300.0) == pytest.approx(7.5 / (1300.0 * area))
+        assert n_particles(7.5, cfg, 1300.0) > n_particles(7.5, cfg)
+    # the bed height does not depend on the sphere size
+    depths = {p: bed_depth(10.0, resolve(p), 1400.0) for p in ("report", "fast", "smoke")}
+    assert len(set(np.round(list(depths.values()), 12))) == 1
+    # no bulk density anywhere: the solid density, and depth at its packing
+    cfg = resolve("report", {"sand": {"bulk_density": 0.0}})
+    assert particle_density(cfg) == 2700.0
+    assert bed_depth(7.5, cfg) == pytest.approx(
+        7.5 / (2700 * cfg["sand"]["packing_fraction"] * area)
+    )
+
+
+def test_cohesion_scale_keeps_the_bond_number():
+    # Bond ~ F_coh / W ~ CED r^2 / (rho g r^3): CED' = CED r / r_ref keeps it
+    for preset in ("report", "fast", "smoke"):
+        cfg = resolve(preset)
+        r = cfg["sand"]["radius"]
+        assert cohesion_scale(cfg) == pytest.approx(r / 0.003)
+        bond = CED_TEST * cohesion_scale(cfg) * r**2 / (r**3)
+        assert bond == pytest.approx(CED_TEST / 0.003)
+
+
+CED_TEST = 5000.0
 
 
 def test_impeller_geometry_and_inertia():

@@ -50,7 +50,11 @@ def _line(ds, w, m, p, run=None):
 def test_labdata_cites_tables():
     for f in LABDATA.glob("*.csv"):
         head = f.read_text().splitlines()[0]
-        assert head.startswith("# Source: report"), f
+        if f.name == "bulk_density.csv":  # the model input users replace: says it is not a table
+            assert head.startswith("# Source: model input, NOT a table of the report"), f
+            assert "IS 2386" in f.read_text()
+        else:
+            assert head.startswith("# Source: report"), f
 
 
 def test_design_reproduces_tables_5_to_7(tables, design):

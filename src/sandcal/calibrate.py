@@ -89,6 +89,10 @@ class Settings:
         Seed replicates run to measure the DEM noise.
     seed : int
         Seed of the bed filling of every run (replicates use seed+1...).
+    bulk_density : dict
+        Bulk density of the sand per moisture content [kg/m^3] (moist sand
+        bulks, so the same mass stands higher); it sets each run's bed height.
+        Empty: the simulator's default. The CLI reads ``labdata/bulk_density.csv``.
     """
 
     t_stall_guess: float = 5.0
@@ -100,6 +104,11 @@ class Settings:
     max_rounds: int = 4
     replicates: int = 1
     seed: int = 1
+    bulk_density: dict = field(default_factory=dict)
+
+    def bulk_for(self, moisture: float) -> float:
+        """Bulk density at *moisture* [kg/m^3], 0 (the simulator's default) if not given."""
+        return float(self.bulk_density.get(float(moisture), 0.0))
 
 
 # --------------------------------------------------------------------------
@@ -275,8 +284,11 @@ def _round(x: float, sig: int = 6) -> float:
     return float(f"{x:.{sig}g}")
 
 
-def make_params(mass, ced, period, t_stall, seed=1, dt_scale=1.0) -> SimParams:
-    """SimParams with the drive rounded to 6 significant digits (stable cache keys)."""
+def make_params(mass, ced, period, t_stall, seed=1, dt_scale=1.0, bulk_density=0.0) -> SimParams:
+    """SimParams with the drive rounded to 6 significant digits (stable cache keys).
+
+    An empty drum has no bed: its CED and bulk density are 0, so the no-sand
+    runs are shared by all moisture contents."""
     return SimParams(
         mass=float(mass),
         ced=_round(float(ced)) if mass > 0 else 0.0,
@@ -284,6 +296,7 @@ def make_params(mass, ced, period, t_stall, seed=1, dt_scale=1.0) -> SimParams:
         t_stall=_round(float(t_stall)),
         seed=int(seed),
         dt_scale=float(dt_scale),
+        bulk_density=_round(float(bulk_density)) if mass > 0 else 0.0,
     )
 
 
@@ -647,9 +660,14 @@ class Theta:
     period: dict
     ced: dict
 
-    def params(self, tgt_moisture, mass, point, seed):
+    def params(self, tgt_moisture, mass, point, seed, bulk_density=0.0):
         return make_params(
-            mass, self.ced.get(tgt_moisture, 0.0), self.period[point], self.t_stall[point], seed
+            mass,
+            self.ced.get(tgt_moisture, 0.0),
+            self.period[point],
+            self.t_stall[point],
+            seed,
+            bulk_density=bulk_density,
         )
 
 
@@ -817,7 +835,9 @@ class _State:
     def best_record(self, key):
         """The successful run at *key* closest (by the surrogate) to the current
         parameters, its predicted drift [1/min], or (None, inf)."""
-        target = self.theta.params(key[0], key[1], key[2], self.settings.seed)
+        target = self.theta.params(
+            key[0], key[1], key[2], self.settings.seed, self.settings.bulk_for(key[0])
+        )
         best, drift = None, math.inf
         for r in self.records():
             if key not in r.tags or not r.ok or r.replicate_of:
@@ -845,7 +865,9 @@ class _State:
         reqs = []
         for key in sorted(self.active):
             rec, drift = self.best_record(key)
-            params = self.theta.params(key[0], key[1], key[2], self.settings.seed)
+            params = self.theta.params(
+                key[0], key[1], key[2], self.settings.seed, self.settings.bulk_for(key[0])
+            )
             if self.failed_at(key, params):
                 continue
             if rec is None or (not only_missing and drift > tol):
@@ -1268,6 +1290,12 @@ def assemble(st: _State, wall_s: float, targets):
             ("sim",), np.array([r.params.t_stall for r in recs]), "N m", "stall torque"
         ),
         "sim_seed": _var(("sim",), np.array([r.params.seed for r in recs]), "1", "bed seed"),
+        "sim_bulk_density": _var(
+            ("sim",),
+            np.array([r.params.bulk_density for r in recs]),
+            "kg m-3",
+            "bulk density of the bed (0: the simulator's default)",
+        ),
         "sim_dt_scale": _var(
             ("sim",), np.array([r.params.dt_scale for r in recs]), "1", "time-step multiplier"
         ),
@@ -1574,7 +1602,12 @@ def plan(
             seen.add(ident_key)
             ced = 0.0 if key[0] == 0 else 5000.0
             prm = make_params(
-                key[1], ced, theta.period[key[2]], theta.t_stall[key[2]], settings.seed
+                key[1],
+                ced,
+                theta.period[key[2]],
+                theta.t_stall[key[2]],
+                settings.seed,
+                bulk_density=settings.bulk_for(key[0]),
             )
             exact = name.startswith("stage 2 explore")
             rows.append(

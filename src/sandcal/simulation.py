@@ -29,6 +29,10 @@ class SimParams:
         Random seed of the bed filling (seed replicates measure DEM noise).
     dt_scale : float
         Multiplier on the preset's time step (a failed run is retried at 0.5).
+    bulk_density : float
+        Bulk density of the sand in the drum [kg/m^3] (per moisture content:
+        moist sand bulks); it sets the bed height ``m / (rho_bulk pi R^2)``.
+        0 takes the simulator's default.
     """
 
     mass: float
@@ -37,6 +41,7 @@ class SimParams:
     t_stall: float
     seed: int = 1
     dt_scale: float = 1.0
+    bulk_density: float = 0.0
 
     def as_dict(self) -> dict:
         return asdict(self)

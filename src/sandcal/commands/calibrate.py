@@ -8,8 +8,13 @@ and figures under DIR/figures/."""
 
 from __future__ import annotations
 
+import logging
 import math
 from pathlib import Path
+
+from ..errors import InputError
+
+log = logging.getLogger(__name__)
 
 HELP = "calibrate period, stall torque and CED against the trendlines (writes calibration.nc)"
 
@@ -103,6 +108,13 @@ def add_arguments(p):
         help="starting stall torque [N m] (default: the simulator's, else 5)",
     )
     p.add_argument("--seed", type=int, default=1, help="bed seed of the runs (default 1)")
+    p.add_argument(
+        "--bulk-density",
+        default=None,
+        metavar="CSV",
+        help="bulk density of the sand per moisture content, sets each bed's height "
+        "(default labdata/bulk_density.csv; replace it with your measurement)",
+    )
     p.add_argument(
         "--dry-run",
         action="store_true",
@@ -228,7 +240,12 @@ def run(args) -> int:
     targets = calibration_targets(trend, points)
     sim = _simulator(args, processed)
     guess = args.t_stall_guess or getattr(sim, "t_stall_guess", None) or 5.0
-    settings = Settings(t_stall_guess=float(guess), max_runs=args.max_runs, seed=args.seed)
+    settings = Settings(
+        t_stall_guess=float(guess),
+        max_runs=args.max_runs,
+        seed=args.seed,
+        bulk_density=_bulk_density(args.bulk_density, targets, moistures),
+    )
     common = dict(
         points=points,
         moistures=moistures,
@@ -281,3 +298,22 @@ def run(args) -> int:
         figs = _figures(ds, processed / "figures")
         print(f"wrote {len(figs)} figures under {processed / 'figures'}")
     return 0
+
+
+def _bulk_density(path, targets, moistures) -> dict[float, float]:
+    """Bulk density per moisture from *path*; every moisture to calibrate must be there."""
+    from ..io.labdata import read_bulk_density
+
+    if path is None:
+        path = Path("labdata") / "bulk_density.csv"
+        if not path.is_file():
+            log.warning("no %s: every bed gets the simulator's default bulk density", path)
+            return {}
+    table = read_bulk_density(path)
+    wanted = moistures if moistures is not None else [float(m) for m in targets["moisture"].values]
+    for m in wanted:
+        if float(m) not in table:
+            raise InputError(
+                f"no bulk density for {float(m):g} % moisture (add a row)", file=path, value=m
+            )
+    return table

@@ -106,6 +106,8 @@ def _validate(cfg: dict) -> None:
     positive = [
         ("sand", "radius"),
         ("sand", "density"),
+        ("sand", "packing_fraction"),
+        ("sand", "ced_reference_radius"),
         ("sand", "youngs_modulus"),
         ("drum", "diameter"),
         ("impeller", "width"),
@@ -118,6 +120,8 @@ def _validate(cfg: dict) -> None:
     for sec, key in positive:
         if not cfg[sec][key] > 0:
             raise InputError(f"'{sec}.{key}' must be positive", value=cfg[sec][key])
+    if cfg["sand"]["bulk_density"] < 0:
+        raise InputError("'sand.bulk_density' must be >= 0", value=cfg["sand"]["bulk_density"])
     if not 0 < cfg["sand"]["restitution"] <= 1:
         raise InputError("'sand.restitution' must be in (0, 1]", value=cfg["sand"]["restitution"])
     if cfg["impeller"]["width"] >= cfg["drum"]["diameter"]:
@@ -157,21 +161,59 @@ def rolling_stiffness(
     return 8.0 * g_eff * math.sqrt(0.5 * radius * overlap)
 
 
-def particle_mass(cfg: dict) -> float:
+def bulk_density(cfg: dict, bulk: float = 0.0) -> float:
+    """Bulk density of the bed [kg/m^3]: *bulk* if positive, else ``sand.bulk_density``,
+    else (both 0) the solid density times the packing fraction."""
+    s = cfg["sand"]
+    if bulk > 0:
+        return float(bulk)
+    if s["bulk_density"] > 0:
+        return float(s["bulk_density"])
+    return s["density"] * s["packing_fraction"]
+
+
+def particle_density(cfg: dict, bulk: float = 0.0) -> float:
+    """Density of the sand spheres [kg/m^3]: ``rho_bulk / phi``.
+
+    ``phi`` (``sand.packing_fraction``) is the packing fraction that this
+    preset's fill produces in the drum (measured by
+    ``benchmarks/bench_packing.py``), so a bed of mass m stands at the height
+    ``m / (rho_bulk pi R^2)`` whatever the sphere size. With no bulk density
+    at all (*bulk* and ``sand.bulk_density`` both 0) it is the solid density.
+    """
+    s = cfg["sand"]
+    if bulk <= 0 and s["bulk_density"] <= 0:
+        return float(s["density"])
+    return bulk_density(cfg, bulk) / s["packing_fraction"]
+
+
+def particle_mass(cfg: dict, bulk: float = 0.0) -> float:
     """Mass of one sand sphere [kg]."""
     r = cfg["sand"]["radius"]
-    return cfg["sand"]["density"] * 4.0 / 3.0 * math.pi * r**3
+    return particle_density(cfg, bulk) * 4.0 / 3.0 * math.pi * r**3
 
 
-def n_particles(mass: float, cfg: dict) -> int:
+def n_particles(mass: float, cfg: dict, bulk: float = 0.0) -> int:
     """Number of spheres that make *mass* [kg]: ``round(m / m_particle)``."""
-    return int(round(mass / particle_mass(cfg)))
+    return int(round(mass / particle_mass(cfg, bulk)))
 
 
-def bed_depth(mass: float, cfg: dict) -> float:
-    """Estimated depth of a level bed of *mass* [kg] in the drum [m]."""
+def bed_depth(mass: float, cfg: dict, bulk: float = 0.0) -> float:
+    """Depth of a level bed of *mass* [kg] in the drum, ``m / (rho_bulk pi R^2)`` [m]."""
     area = math.pi * (cfg["drum"]["diameter"] / 2.0) ** 2
-    return mass / (cfg["sand"]["density"] * cfg["sand"]["packing_fraction"] * area)
+    return mass / (bulk_density(cfg, bulk) * area)
+
+
+def cohesion_scale(cfg: dict) -> float:
+    """Factor on the CED in the deck, ``r / r_ref`` [1].
+
+    SJKR2's force between equal spheres is ``F = 2 pi CED r delta``; under the
+    same stress a Hertz overlap scales with r, so ``F ~ CED r^2`` while the
+    weight goes as ``rho g r^3``: the Bond number ``F / W ~ CED / (rho g r)``.
+    Scaling the deck's CED with ``r / sand.ced_reference_radius`` keeps the
+    Bond number, so one CED means the same bed at every sphere size.
+    """
+    return cfg["sand"]["radius"] / cfg["sand"]["ced_reference_radius"]
 
 
 def timestep(cfg: dict, dt_scale: float = 1.0) -> tuple[float, float]:

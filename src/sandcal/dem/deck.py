@@ -67,7 +67,8 @@ COMMENTS = {
     "mu_pw": "sliding friction sand-wall and sand-impeller",
     "mu_roll": "rolling friction (EPSD2 mu_r)",
     "k_roll": "rolling stiffness = 8 G* sqrt(R* delta) [N/m]",
-    "CED": "SJKR2 cohesion energy density [J/m^3]",
+    "CED": "SJKR2 cohesion energy density [J/m^3] (for r = sand.ced_reference_radius)",
+    "ced_scale": "CED factor r / r_ref that keeps the Bond number [1]",
     "R_drum": "drum radius [m]",
     "skin": "neighbour skin [m]",
     "dt": "time step [s]",
@@ -86,7 +87,7 @@ COMMENTS = {
     "n_sand": "sand spheres",
     "seed": "random seed of the insertion",
     "d_sand": "sand sphere diameter [m]",
-    "rho_sand": "sand density [kg/m^3]",
+    "rho_sand": "sand particle density = bulk density / packing fraction [kg/m^3]",
     "rho_imp": "impeller sphere density giving the real moment of inertia [kg/m^3]",
     "settle_speed": "settled below this rms speed [m/s]",
 }
@@ -109,18 +110,21 @@ def render(name: str, **blocks: str) -> str:
     return DeckTemplate(template_text(name)).substitute(blocks)
 
 
-def pair_blocks(ced: float, table_file: str, cutoff: float) -> dict[str, str]:
-    """``@pair_style`` and ``@pair_cohesion`` lines: the SJKR2 overlay when CED > 0."""
-    if ced > 0:
-        return {
-            "pair_style": "pair_style      hybrid/overlay granular table linear 2000",
-            "pair_cohesion": f"pair_coeff      1 1 table {table_file} SJKR2 {_fmt(cutoff)}",
-            "gran": "granular ",
-        }
+def pair_blocks(table_file: str, cutoff: float) -> dict[str, str]:
+    """``@pair_style`` and ``@pair_cohesion`` lines: granular plus the SJKR2 overlay.
+
+    The cohesion table is written for CED = 1 J/m^3 (SJKR2 is linear in CED)
+    and scaled by the deck's variable ``CED_sjkr = CED * ced_scale`` through
+    ``pair_style hybrid/scaled``, so the ``CED`` variable in the deck is the
+    live one: edit it and rerun, and the cohesion changes.
+    """
     return {
-        "pair_style": "pair_style      granular   # CED = 0: no cohesion overlay",
-        "pair_cohesion": "",
-        "gran": "",
+        "pair_style": (
+            "variable        CED_sjkr equal v_CED*v_ced_scale  # SJKR2 CED at this sphere size\n"
+            "pair_style      hybrid/scaled 1.0 granular v_CED_sjkr table linear 2000"
+        ),
+        "pair_cohesion": f"pair_coeff      1 1 table {table_file} SJKR2 {_fmt(cutoff)}",
+        "gran": "granular ",
     }
 
 

@@ -98,7 +98,7 @@ class Simulator:
         """Upper estimate of the wall time of one run [s]: the run to ``t_max``
         plus the bed fill when the bed is not cached yet."""
         dt, _ = cf.timestep(self.cfg, params.dt_scale)
-        n_sand = cf.n_particles(params.mass, self.cfg)
+        n_sand = cf.n_particles(params.mass, self.cfg, params.bulk_density)
         n_atoms = n_sand + len(self.spheres)
         rate = self.cfg["numerics"]["throughput"] * self.mpi_ranks**0.9
         cost = n_atoms * self.cfg["steady"]["t_max"] / dt / rate + 2.0
@@ -134,7 +134,8 @@ class Simulator:
         c = self.cfg
         return _hash(
             {
-                "n_sand": cf.n_particles(params.mass, c),
+                "n_sand": cf.n_particles(params.mass, c, params.bulk_density),
+                "rho_sand": cf.particle_density(c, params.bulk_density),
                 "ced": params.ced,
                 "seed": params.seed,
                 "dt": self._fill_dt(params),
@@ -164,17 +165,17 @@ class Simulator:
                 s["rolling_overlap_ratio"] * s["radius"],
             ),
             "CED": float(ced),
+            "ced_scale": cf.cohesion_scale(c),
             "R_drum": c["drum"]["diameter"] / 2.0,
             "skin": c["numerics"]["skin_factor"] * s["radius"],
             "dt": dt,
         }
 
-    def _write_contact(self, folder: Path, ced: float) -> None:
+    def _write_contact(self, folder: Path) -> None:
         r = self.cfg["sand"]["radius"]
-        blocks = deck.pair_blocks(ced, "cohesion.table", 2 * r)
+        blocks = deck.pair_blocks("cohesion.table", 2 * r)
         write_text_atomic(folder / "contact.in", deck.render("contact.in", **blocks))
-        if ced > 0:
-            write_text_atomic(folder / "cohesion.table", deck.cohesion_table(ced, r, r))
+        write_text_atomic(folder / "cohesion.table", deck.cohesion_table(1.0, r, r))
 
     def ensure_bed(self, params: SimParams) -> tuple[Path, dict]:
         """Settled bed restart for *params*, filled once and then reused.
@@ -198,7 +199,8 @@ class Simulator:
         c = self.cfg
         s, f, imp = c["sand"], c["fill"], c["impeller"]
         r = s["radius"]
-        n_sand = cf.n_particles(params.mass, c)
+        n_sand = cf.n_particles(params.mass, c, params.bulk_density)
+        rho_p = cf.particle_density(c, params.bulk_density)
         dt = self._fill_dt(params)
         R = c["drum"]["diameter"] / 2.0
         r_core = imp["shaft_diameter"] / 2 + 1.05 * r
@@ -213,7 +215,7 @@ class Simulator:
             "n_sand": n_sand,
             "seed": int(params.seed) % 900_000_000 + 1,
             "d_sand": 2 * r,
-            "rho_sand": s["density"],
+            "rho_sand": rho_p,
             "rho_imp": self.rho_imp,
             "box_xy": R + 0.01,
             "box_z": box_z,
@@ -232,13 +234,13 @@ class Simulator:
             "restart_out": "bed.restart.tmp",
         }
         write_text_atomic(folder / "impeller.in", deck.impeller_include(self.spheres))
-        self._write_contact(folder, params.ced)
+        self._write_contact(folder)
         write_text_atomic(folder / "fill.in", deck.render("fill.in", header=deck.header(values)))
         n_atoms = n_sand + len(self.spheres)
         log.info(
             "filling bed: %d sand spheres (%.3f kg), dt %.3g s, estimated %.0f s",
             n_sand,
-            n_sand * cf.particle_mass(c),
+            n_sand * cf.particle_mass(c, params.bulk_density),
             dt,
             n_atoms * 0.6 / dt / (c["numerics"]["throughput"] * self.mpi_ranks**0.9),
         )
@@ -252,7 +254,9 @@ class Simulator:
             raise _FillFailed(_reason(done, text, "fill"), "\n".join(done.tail[-40:]))
         meta = {
             "n_sand": n_sand,
-            "mass": n_sand * cf.particle_mass(c),
+            "mass": n_sand * cf.particle_mass(c, params.bulk_density),
+            "particle_density": rho_p,
+            "bulk_density": cf.bulk_density(c, params.bulk_density),
             "wall_s": done.wall_s,
             "dt": dt,
             "log": _last_line(text, "SANDCAL_FILL_DONE"),
@@ -319,10 +323,10 @@ class Simulator:
                 100 * frac,
                 100 * c["numerics"]["dt_warn_fraction"],
             )
-        depth = cf.bed_depth(params.mass, c)
+        depth = cf.bed_depth(params.mass, c, params.bulk_density)
         if depth > c["impeller"]["clearance"]:
             log.info("bed depth ~%.1f mm: the paddle sits in the sand", 1e3 * depth)
-        if cf.n_particles(params.mass, c) == 0 and params.mass > 0:
+        if cf.n_particles(params.mass, c, params.bulk_density) == 0 and params.mass > 0:
             log.warning("mass %.3g kg is less than half a particle: empty drum", params.mass)
         try:
             bed, meta = self.ensure_bed(params)
@@ -331,7 +335,7 @@ class Simulator:
 
         values = self.run_values(params)
         values["bed_file"] = str(bed.resolve())
-        self._write_contact(rundir, params.ced)
+        self._write_contact(rundir)
         dumps = deck.dumps_block(int(c["numerics"]["dump_every"]))
         text = deck.render("run.in", header=deck.header(values), dumps=dumps)
         write_text_atomic(rundir / "run.in", text)

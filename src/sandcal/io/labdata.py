@@ -19,6 +19,9 @@ FILES = {
     "sieve": "sieve.csv",
 }
 
+#: the model input that users replace with their own measurement (not a report table)
+BULK_DENSITY_FILE = "bulk_density.csv"
+
 
 @dataclass
 class LabTables:
@@ -48,3 +51,56 @@ def read_labdata(folder="labdata") -> LabTables:
     """All tables of a ``labdata/`` folder."""
     folder = Path(folder)
     return LabTables(**{k: read_table(folder / v) for k, v in FILES.items()})
+
+
+def read_bulk_density(path) -> dict[float, float]:
+    """Bulk density per moisture content from ``labdata/bulk_density.csv``.
+
+    Returns
+    -------
+    dict
+        moisture [percent] -> bulk density [kg/m^3].
+
+    Raises
+    ------
+    InputError
+        Missing file or columns, or a value that is not a positive number
+        (naming the file, the line and the value).
+    """
+    path = Path(path)
+    df = read_table(path)
+    need = {"moisture_percent", "bulk_density_kg_m3"}
+    if not need <= set(df.columns):
+        raise InputError(
+            "needs the columns moisture_percent, bulk_density_kg_m3",
+            file=path,
+            value=list(df.columns),
+        )
+    lines = _data_lines(path)
+    out: dict[float, float] = {}
+    for i, (mo, rho) in enumerate(
+        zip(df["moisture_percent"], df["bulk_density_kg_m3"], strict=True)
+    ):
+        line = lines[i] if i < len(lines) else None
+        try:
+            mo, rho = float(mo), float(rho)
+        except (TypeError, ValueError):
+            raise InputError("not a number", file=path, line=line, value=f"{mo},{rho}") from None
+        if not (rho > 0 and mo >= 0) or rho != rho:
+            raise InputError(
+                "bulk density must be positive, moisture >= 0", file=path, line=line, value=rho
+            )
+        if mo in out:
+            raise InputError("moisture content given twice", file=path, line=line, value=mo)
+        out[mo] = rho
+    return out
+
+
+def _data_lines(path: Path) -> list[int]:
+    """1-based line numbers of the data rows (after comments, blank lines and the header)."""
+    nums = [
+        i
+        for i, text in enumerate(path.read_text().splitlines(), start=1)
+        if text.strip() and not text.lstrip().startswith("#")
+    ]
+    return nums[1:]
