@@ -91,7 +91,8 @@ def main() -> int:
             "reason": res.reason,
         }
         print(
-            f"{preset:6s} {mo:3g} % {p.mass:5g} kg seed {p.seed}: {res.rpm:7.1f} ± {res.rpm_se:4.1f} rpm"
+            f"{preset:6s} {mo:3g} % {p.mass:5g} kg seed {p.seed}: "
+            f"{res.rpm:7.1f} ± {res.rpm_se:4.1f} rpm"
             f" (steady {res.steady}), sand torque {res.sand_torque:.3f} N m, "
             f"{row['n_sand']} spheres, t_end {row['t_end']}, wall {res.wall_s:.0f} s {res.reason}",
             flush=True,
