@@ -54,7 +54,7 @@ def main() -> int:
     args = ap.parse_args()
     work = Path(args.workdir or tempfile.mkdtemp(prefix="bench_fidelity_"))
     period, t_stall = (float(v) for v in args.drive.split(","))
-    ced = dict(STUDY_CED, **dict(_pairs(args.ced))) if args.ced else STUDY_CED
+    ced = {**STUDY_CED, **dict(_pairs(args.ced))} if args.ced else STUDY_CED
     bulk = read_bulk_density(args.bulk_density) if args.bulk_density else {}
     seeds = [int(s) for s in args.seeds.split(",")]
     jobs = []
