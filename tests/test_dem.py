@@ -163,7 +163,9 @@ def test_absurd_time_step_fails_with_a_reason(tmp_path, beds):
     sim = smoke(tmp_path, beds)
     res = sim(SimParams(mass=3.0, ced=0.0, period=0.2, t_stall=3.0, dt_scale=30.0))
     assert res.status == "failed"
-    assert re.search(r"Lost atoms|NaN|energy not conserved", res.reason), res.reason
+    assert re.search(r"Lost atoms|NaN|energy not conserved|overlap by more than", res.reason), (
+        res.reason
+    )
     assert res.log_tail and np.isnan(res.rpm)
 
 

@@ -486,6 +486,13 @@ def _reason(done: engine.Completed, text: str, what: str) -> str:
     if done.timed_out:
         return f"{what}: LAMMPS timed out after {done.wall_s:.0f} s"
     errs = [ln for ln in (done.tail + text.splitlines()) if ln.lstrip().startswith("ERROR")]
+    if errs and "table inner cutoff" in errs[0]:
+        # two sand spheres closer than half a diameter (the cohesion table's
+        # inner end): impossible in a sane run, so a blow-up
+        return (
+            f"{what}: sand spheres overlap by more than half a diameter "
+            "(time step too large or a blow-up; LAMMPS: Pair distance < table inner cutoff)"
+        )
     if errs:
         return f"{what}: {' '.join(errs[0].split()[:12])}"
     if done.returncode != 0:
