@@ -82,7 +82,7 @@ def test_roundtrip_and_plots(tmp_path):
     import matplotlib
 
     matplotlib.use("Agg")
-    from sandcal import plot_calibration as pc
+    from sandcal.plot import calibration as pc
     from sandcal.calibrate import calibrate
     from sandcal.io.calibration import (
         model_vs_experiment_table,

@@ -144,7 +144,7 @@ def _figures(ds, figdir: Path) -> list[Path]:
 
     matplotlib.use("Agg", force=False)
 
-    from .. import plot_calibration as pc
+    from ..plot import calibration as pc
     from ..io.netcdf import save_figure
 
     out = []

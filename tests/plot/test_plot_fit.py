@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from _fit_data import make_experiments
-from sandcal import plot
+from sandcal.plot import fit as plot
 from sandcal.fit import fit_trendlines, rpm_at
 
 

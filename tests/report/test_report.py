@@ -329,7 +329,7 @@ def test_the_studys_table4_is_shown_beside_sandcals(fitted):
     from sandcal.io.labdata import read_table
 
     ex, tr = fitted
-    df = read_table(Path(__file__).resolve().parents[1] / "labdata" / "table4_rpm_700kPa.csv")
+    df = read_table(Path(__file__).resolve().parents[2] / "labdata" / "table4_rpm_700kPa.csv")
     page = build(trendlines=tr, published_table4=df)
     txt = text_of(page, "table4")
     assert "The study's published Table 4" in txt

@@ -6,9 +6,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from . import schema
+from .. import schema
 
-#: Colours of the runs, as in the report (run 1 blue, run 2 red).
+#: Colours of the runs, as in the study (run 1 blue, run 2 red).
 RUN_COLOURS = ("tab:blue", "tab:red", "tab:green", "tab:purple", "tab:orange", "tab:brown")
 # regime code -> (marker, filled, label)
 _MARKERS = {

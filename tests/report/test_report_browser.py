@@ -138,7 +138,7 @@ def bundled_processed(tmp_path_factory):
 
     from sandcal.cli import main
 
-    root = Path(__file__).resolve().parents[1]
+    root = Path(__file__).resolve().parents[2]
     out = tmp_path_factory.mktemp("processed")
     for argv in (
         ["ingest", str(root / "raw"), "--processed", str(out)],

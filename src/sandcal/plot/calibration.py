@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .calibrate import MAPPINGS
+from ..calibrate import MAPPINGS
 
 
 def _ax(ax):
