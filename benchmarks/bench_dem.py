@@ -28,7 +28,7 @@ from pathlib import Path
 
 from sandcal.dem import Simulator, engine
 from sandcal.dem import config as cf
-from sandcal.simulation import SimParams
+from sandcal.seam import SimParams
 
 MASS = 10.0
 

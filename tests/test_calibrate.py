@@ -8,7 +8,7 @@ import pytest
 
 from sandcal.calibrate import REPORT_SELECTION, Settings, calibrate, period_for, plan
 from sandcal.runcache import RunCache, run_key
-from sandcal.simulation import SimParams, SimResult
+from sandcal.seam import SimParams, SimResult
 from sandcal.standin import DEFAULT_TRUTH, StandIn, make_targets
 
 SIM = StandIn()

@@ -82,13 +82,13 @@ def test_roundtrip_and_plots(tmp_path):
     import matplotlib
 
     matplotlib.use("Agg")
-    from sandcal.plot import calibration as pc
     from sandcal.calibrate import calibrate
     from sandcal.io.calibration import (
         model_vs_experiment_table,
         open_calibration,
         write_calibration,
     )
+    from sandcal.plot import calibration as pc
 
     sim = StandIn()
     ds = calibrate(make_targets(sim, seed=2), sim)

@@ -12,7 +12,7 @@ import xarray as xr
 
 from sandcal.dem import Simulator, deck, engine
 from sandcal.dem import config as cf
-from sandcal.simulation import SimParams
+from sandcal.seam import SimParams
 
 pytestmark = pytest.mark.lammps
 

@@ -16,7 +16,7 @@ from sandcal.errors import InputError
 from sandcal.fit import (
     calibration_targets,
     fit_trendlines,
-    line_report,
+    line_summary,
     rpm_at,
     summary,
 )
@@ -36,7 +36,7 @@ def campaign():
 def test_ols_matches_statsmodels_both_covariances(campaign):
     _, _, t = campaign
     for m, a, r in [(0.0, 10.0, 1), (2.0, 12.5, 2), (2.0, 0.0, 1)]:
-        rep = line_report(t, m, a, r)
+        rep = line_summary(t, m, a, r)
         line = t.sel(moisture=m, mass=a, run=r)
         np.testing.assert_allclose(rep.ols.params, [line.intercept, line.slope], rtol=1e-9)
         np.testing.assert_allclose(

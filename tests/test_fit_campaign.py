@@ -105,7 +105,7 @@ def test_regimes_match_the_reconstructions_truth(report_trend):
     from sandcal import synth
     from sandcal.io.labdata import read_labdata
 
-    tr = synth.report_campaign(read_labdata(ROOT / "labdata")).truth
+    tr = synth.study_campaign(read_labdata(ROOT / "labdata")).truth
     t = report_trend
     tp = tr["true_pressure"].transpose("moisture", "mass", "pressure", "run")
     line = tr["intercept"] + tr["slope"] * tp
@@ -196,7 +196,7 @@ def test_fit_command_writes_trendlines_and_the_table(tmp_path, capsys):
             "--no-figures",
             "--r2-min",
             "0.99",
-            "--report",
+            "--summary",
             "2,10,1",
         ]
     )
@@ -275,8 +275,21 @@ def test_bad_trendlines_files_are_input_errors(tmp_path, case):
     assert str(path) in str(exc.value)
 
 
-def test_bad_report_argument_is_exit_2(tmp_path, capsys):
+def test_bad_summary_argument_is_exit_2(tmp_path, capsys):
     _write_small(tmp_path)
-    rc = cli.main(["fit", "--processed", str(tmp_path), "--no-figures", "--report", "2,10"])
+    rc = cli.main(["fit", "--processed", str(tmp_path), "--no-figures", "--summary", "2,10"])
     assert rc == 2
     assert "MOISTURE,MASS,RUN" in capsys.readouterr().err
+
+
+def test_the_old_report_option_still_prints_a_summary_and_says_it_is_deprecated(tmp_path, capsys):
+    _write_small(tmp_path)
+    rc = cli.main(["fit", "--processed", str(tmp_path), "--no-figures", "--report", "2,10,1"])
+    out = capsys.readouterr()
+    assert rc == 0
+    assert "WLS on the step means" in out.out
+    assert "--report is deprecated; use --summary" in out.err
+    assert (
+        "--report"
+        not in cli.build_parser()._subparsers._group_actions[0].choices["fit"].format_help()
+    )

@@ -3,7 +3,7 @@ import math
 import numpy as np
 import pytest
 
-from sandcal.simulation import SimParams
+from sandcal.seam import SimParams
 from sandcal.standin import DEFAULT_TRUTH, StandIn, make_targets
 
 

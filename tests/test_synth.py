@@ -31,12 +31,12 @@ def tables():
 
 @pytest.fixture(scope="module")
 def design(tables):
-    return synth.report_design(tables)
+    return synth.study_design(tables)
 
 
 @pytest.fixture(scope="module")
 def report(tables):
-    return synth.report_campaign(tables)
+    return synth.study_campaign(tables)
 
 
 def _line(ds, w, m, p, run=None):
@@ -244,9 +244,9 @@ def open_experiments_from_raw():
 # determinism, the committed raw/, round trips
 # --------------------------------------------------------------------------
 def test_deterministic_for_a_seed(tables):
-    a = synth.report_campaign(tables, seed=5)
-    b = synth.report_campaign(tables, seed=5)
-    c = synth.report_campaign(tables, seed=6)
+    a = synth.study_campaign(tables, seed=5)
+    b = synth.study_campaign(tables, seed=5)
+    c = synth.study_campaign(tables, seed=6)
     for x, y in zip(a.sessions, b.sessions, strict=True):
         np.testing.assert_array_equal(x.readings.rpm, y.readings.rpm)
         np.testing.assert_array_equal(x.readings.time, y.readings.time)

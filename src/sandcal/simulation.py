@@ -1,96 +1,10 @@
-"""Neutral types at the seam between the calibration and the DEM model.
+"""TEMPORARY: the seam moved to :mod:`sandcal.seam`.
 
-The calibration receives a ``simulate(params: SimParams) -> SimResult`` callable
-and never imports :mod:`sandcal.dem`. The LAMMPS model (:class:`sandcal.dem.Simulator`)
-and the analytic stand-in used in tests both implement this protocol.
+This module only re-exports it for the code that others are changing right now
+(``sandcal/dem/``, ``sandcal/calibrate.py``, ``sandcal/runcache.py``); the lead
+removes it after merging. New code imports :mod:`sandcal.seam`.
 """
 
-from __future__ import annotations
+from .seam import SimParams, SimResult, Simulate
 
-from dataclasses import asdict, dataclass, field
-from typing import Protocol
-
-
-@dataclass(frozen=True)
-class SimParams:
-    """Inputs of one coupled impeller simulation.
-
-    Parameters
-    ----------
-    mass : float
-        Added mass of sand in the drum [kg]; 0 is the no-sand (initial-state) case.
-    ced : float
-        Cohesion energy density of the SJKR2 model [J/m^3].
-    period : float
-        Motor "period of rotation" [s]: the no-load speed is ``omega0 = 2*pi/period``.
-    t_stall : float
-        Motor stall torque at this air pressure [N m].
-    seed : int
-        Random seed of the bed filling (seed replicates measure DEM noise).
-    dt_scale : float
-        Multiplier on the preset's time step (a failed run is retried at 0.5).
-    bulk_density : float
-        Bulk density of the sand in the drum [kg/m^3] (per moisture content:
-        moist sand bulks); it sets the bed height ``m / (rho_bulk pi R^2)``.
-        0 takes the simulator's default.
-    """
-
-    mass: float
-    ced: float
-    period: float
-    t_stall: float
-    seed: int = 1
-    dt_scale: float = 1.0
-    bulk_density: float = 0.0
-
-    def as_dict(self) -> dict:
-        return asdict(self)
-
-
-@dataclass
-class SimResult:
-    """Steady state of one simulation.
-
-    ``status`` is ``"ok"`` or ``"failed"``; a failed result has a ``reason`` and
-    ``log_tail`` and NaN numbers. ``rpm`` is the steady mean shaft speed [1/min]
-    with standard error ``rpm_se``; ``sand_torque`` [N m] is the mean resistance
-    torque of the sand on the impeller (positive when it opposes rotation).
-    """
-
-    status: str
-    rpm: float = float("nan")
-    rpm_se: float = float("nan")
-    steady: bool = False
-    sand_torque: float = float("nan")
-    sand_torque_se: float = float("nan")
-    motor_torque: float = float("nan")
-    friction_torque: float = float("nan")
-    reason: str = ""
-    log_tail: str = ""
-    wall_s: float = float("nan")
-    n_atoms: int = 0
-    n_steps: int = 0
-    workdir: str = ""
-    extra: dict = field(default_factory=dict)
-
-    @property
-    def ok(self) -> bool:
-        return self.status == "ok"
-
-    def as_dict(self) -> dict:
-        return asdict(self)
-
-
-class Simulate(Protocol):
-    """What the calibration needs from a simulator."""
-
-    def __call__(self, params: SimParams) -> SimResult: ...
-
-    def identity(self) -> dict:
-        """Everything besides ``SimParams`` that determines a result (preset,
-        geometry/config hash, engine version). Goes into the cache key."""
-        ...
-
-    def estimate_cost(self, params: SimParams) -> float:
-        """Estimated wall time of one run [s]."""
-        ...
+__all__ = ["SimParams", "SimResult", "Simulate"]

@@ -1,6 +1,6 @@
 """Analytic stand-in for the DEM impeller model, with a known answer.
 
-The stand-in implements the simulator seam of :mod:`sandcal.simulation`
+The stand-in implements the simulator seam of :mod:`sandcal.seam`
 (``sim(SimParams) -> SimResult`` plus ``identity()`` and ``estimate_cost()``)
 with closed-form physics, so the whole calibration can be run and tested in
 milliseconds and its result checked against the true parameters.
@@ -19,7 +19,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from .simulation import SimParams, SimResult
+from .seam import SimParams, SimResult
 
 RAD_PER_RPM = 2.0 * math.pi / 60.0
 

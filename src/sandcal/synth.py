@@ -1,7 +1,7 @@
-"""A reconstructed lab campaign in the lab-log format, made from the report's
+"""A reconstructed lab campaign in the lab-log format, made from the study's
 published tables.
 
-The study's raw logs are not public. What the report publishes is a handful of
+The study's raw logs are not public. What the study publishes is a handful of
 trendline values: rpm at 300, 400 and 500 kPa for some masses (Tables 5-7,
 "Steady state exp."), rpm at 700 kPa per moisture content and mass (Table 4),
 the experiment plan (Table 3) and a description of the regimes. This module
@@ -29,7 +29,7 @@ the shaft speed [1/min] is, before noise,
 
 ``d_r(w) = s_r D700(w) / (2 * 700)`` with ``s_r = -1, +1`` for two runs, so the
 two runs' mass-0 lines differ by ``D700(w)`` at 700 kPa and the mean over runs
-is the design line. The report's odd line (0 %, 10 kg, run 2, a different
+is the design line. The study's odd line (0 %, 10 kg, run 2, a different
 slope) is an extra split ``+-delta(p)`` between the runs that keeps the mean,
 makes run 1 parallel to its own initial-state line and gives the two runs
 drops of about 40 and 90 rpm at 300 kPa.
@@ -56,9 +56,9 @@ from .io.rawlogs import Readings, SessionMeta, Steps
 log = logging.getLogger(__name__)
 
 #: the seed of the committed raw/ campaign
-REPORT_SEED = 20200112
+BUNDLED_SEED = 20200112
 #: the command that regenerates raw/
-REGENERATE = f"sandcal synth raw --seed {REPORT_SEED} --force"
+REGENERATE = f"sandcal synth raw --seed {BUNDLED_SEED} --force"
 
 FREE, SHEARED, DRIED, STALL = "free", "sheared", "dried", "stall"
 REGIMES = (FREE, SHEARED, DRIED, STALL)
@@ -76,13 +76,13 @@ NO_GRADIENT_FROM = 8.0
 RUN_SPREAD_700 = {0.0: 60.0, 2.0: 90.0, 4.0: 110.0, 6.0: 160.0, 8.0: 120.0}
 #: rpm at 700 kPa of the initial state where no table gives it (8 %): an assumption
 ASSUMED_BASE_700 = {8.0: 575.0}
-#: the report's odd line: (moisture, mass) -> (run with the different slope, split at 300 kPa)
+#: the study's odd line: (moisture, mass) -> (run with the different slope, split at 300 kPa)
 ODD_LINES = {(0.0, 10.0): (2, 25.0)}
 
 #: dates and ambient temperatures of the reconstructed sessions. Only the 2 % pair is
 #: published (section 3.3: 38 degC on 12 January, 24 degC on 13 January); the rest is
-#: invented within the report's 25-35 degC.
-REPORT_SESSIONS = {
+#: invented within the study's 25-35 degC.
+STUDY_SESSIONS = {
     (0.0, 1): ("2020-01-08", 31.0),
     (0.0, 2): ("2020-01-09", 27.0),
     (2.0, 1): ("2020-01-12", 38.0),
@@ -107,7 +107,7 @@ def _fit_line(p, y):
     return float(y.mean() - b * p.mean()), float(b)
 
 
-def report_design(tables: LabTables) -> xr.Dataset:
+def study_design(tables: LabTables) -> xr.Dataset:
     """Pooled rpm lines per (moisture, mass) that reproduce the published tables.
 
     Rules, per moisture content *w* and mass *m* of the plan (Table 3):
@@ -423,7 +423,7 @@ def campaign(
     odd_lines=None,
     start_date: str = "2020-01-08",
 ) -> Campaign:
-    """Simulate the sessions of a campaign on *design* (see :func:`report_design`).
+    """Simulate the sessions of a campaign on *design* (see :func:`study_design`).
 
     Parameters
     ----------
@@ -552,9 +552,9 @@ def campaign(
     return Campaign(sessions=out, truth=S.annotate(truth), seed=int(seed))
 
 
-def report_campaign(tables: LabTables, seed: int = REPORT_SEED) -> Campaign:
-    """The reconstructed campaign of the report: Table 3's plan, 2 runs, 5 repeats."""
-    return campaign(report_design(tables), runs=(1, 2), seed=seed, sessions=REPORT_SESSIONS)
+def study_campaign(tables: LabTables, seed: int = BUNDLED_SEED) -> Campaign:
+    """The reconstructed campaign of the study: Table 3's plan, 2 runs, 5 repeats."""
+    return campaign(study_design(tables), runs=(1, 2), seed=seed, sessions=STUDY_SESSIONS)
 
 
 def readme_text(seed: int, command: str) -> str:

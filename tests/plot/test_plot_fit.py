@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 
 from _fit_data import make_experiments
-from sandcal.plot import fit as plot
 from sandcal.fit import fit_trendlines, rpm_at
+from sandcal.plot import fit as plot
 
 
 @pytest.fixture(scope="module")

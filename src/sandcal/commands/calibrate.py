@@ -144,8 +144,8 @@ def _figures(ds, figdir: Path) -> list[Path]:
 
     matplotlib.use("Agg", force=False)
 
-    from ..plot import calibration as pc
     from ..io.netcdf import save_figure
+    from ..plot import calibration as pc
 
     out = []
 

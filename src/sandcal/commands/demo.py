@@ -8,70 +8,79 @@ stopped when started again.
 
 from __future__ import annotations
 
+import sys
+
+from . import options
+
 HELP = "run ingest -> fit -> calibrate -> report on the bundled data"
 
 
 def add_arguments(p):
-    p.add_argument(
-        "raw", nargs="?", default="raw", help="folder of lab-log sessions (default raw/)"
-    )
-    p.add_argument("--processed", default="processed", help="output folder (default processed/)")
-    p.add_argument(
-        "--preset",
-        default="fast",
-        choices=["smoke", "fast", "report"],
-        help="DEM preset for the calibration (default fast)",
-    )
-    p.add_argument("--points", default="300,400,500", help="pressure points [kPa]")
-    p.add_argument(
-        "--workers",
-        type=int,
-        default=2,
-        help="simulations run side by side (default 2: one per core of a 2-core machine)",
-    )
-    p.add_argument(
-        "--simulator",
-        default="dem",
-        choices=["dem", "standin"],
-        help="dem: LAMMPS (default); standin: the analytic stand-in, a quick dry rehearsal",
+    options.add_raw(p)
+    options.add_processed(p)
+    options.add_calibration(
+        p,
+        workers=2,
+        workers_help="simulations run side by side (default 2: one per core of a 2-core machine)",
     )
     p.add_argument("--skip-calibrate", action="store_true", help="stop after fit (no LAMMPS)")
 
 
-def steps(args) -> list[list[str]]:
-    """The command lines the demo runs, in order."""
-    out = ["--processed", args.processed]
+def steps(args) -> list[tuple[str, object]]:
+    """The steps of the demo, in order: (the command line it stands for, a call)."""
+    from .. import pipeline
+    from . import fit, ingest, report
+
+    out = f"--processed {args.processed}"
     plan = [
-        ["ingest", args.raw, *out],
-        ["fit", *out, "--at", "700"],
+        (
+            f"ingest {args.raw} {out}",
+            lambda: ingest.show(pipeline.ingest(args.raw, args.processed)),
+        ),
+        (
+            f"fit {out} --at 700",
+            lambda: fit.show(pipeline.fit(args.processed, at=700.0), args.processed),
+        ),
     ]
     if not args.skip_calibrate:
         plan.append(
-            [
-                "calibrate",
-                *out,
-                "--points",
-                args.points,
-                "--preset",
-                args.preset,
-                "--workers",
-                str(args.workers),
-                "--simulator",
-                args.simulator,
-            ]
+            (
+                f"calibrate {out} --points {args.points} --preset {args.preset} "
+                f"--workers {args.workers} --simulator {args.simulator}",
+                lambda: _calibrate(args),
+            )
         )
-    plan.append(["report", *out])
+    plan.append((f"report {out}", lambda: report.show(pipeline.report(args.processed))))
     return plan
 
 
-def run(args) -> int:
-    from ..cli import main
+def _calibrate(args) -> None:
+    from .. import pipeline
+    from .calibrate import summary_text
 
-    for argv in steps(args):
-        print(f"\n$ sandcal {' '.join(argv)}", flush=True)
-        rc = main(argv)
-        if rc != 0:
-            print(f"sandcal demo: step 'sandcal {' '.join(argv)}' failed (exit {rc})")
-            return rc
+    out = pipeline.calibrate(
+        args.processed,
+        args.simulator,
+        points=options.floats(args.points, "--points"),
+        preset=args.preset,
+        workers=args.workers,
+    )
+    print(summary_text(out.calibration))
+    print(f"wrote {out.path} and {out.csv_path}")
+    print(f"wrote {len(out.figures)} figures under {out.figures[0].parent}")
+
+
+def run(args) -> int:
+    from ..errors import SandcalError
+
+    for line, step in steps(args):
+        print(f"\n$ sandcal {line}", flush=True)
+        try:
+            step()
+        except SandcalError as exc:
+            name = line.split()[0]
+            print(f"sandcal {name}: error: {exc}", file=sys.stderr)
+            print(f"sandcal demo: step 'sandcal {line}' failed (exit {exc.exit_code})")
+            return exc.exit_code
     print(f"\nsandcal demo: done; open {args.processed}/report/index.html")
     return 0

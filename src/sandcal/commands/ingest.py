@@ -10,14 +10,14 @@ written and a previous experiments.nc stays as it was. raw/ is only read.
 
 from __future__ import annotations
 
-from pathlib import Path
+from . import options
 
 HELP = "read the lab logs in raw/ into processed/experiments.nc"
 
 
 def add_arguments(p):
-    p.add_argument("raw", nargs="?", default="raw", help="folder of session folders (default raw/)")
-    p.add_argument("--processed", default="processed", help="output folder (default processed/)")
+    options.add_raw(p, "folder of session folders (default raw/)")
+    options.add_processed(p)
     p.add_argument(
         "--expected-repeats",
         type=int,
@@ -27,11 +27,13 @@ def add_arguments(p):
     )
 
 
-def run(args) -> int:
-    from ..ingest import ingest_folder
-
-    dest = Path(args.processed) / "experiments.nc"
-    command = f"sandcal ingest {args.raw} --processed {args.processed}"
-    summary = ingest_folder(args.raw, dest, command=command, expected_repeats=args.expected_repeats)
+def show(summary) -> None:
+    """Print what the ingest read."""
     print("\n".join(summary.lines()))
+
+
+def run(args) -> int:
+    from .. import pipeline
+
+    show(pipeline.ingest(args.raw, args.processed, expected_repeats=args.expected_repeats))
     return 0

@@ -5,18 +5,16 @@ provenance. Works with whatever stages have run, and names the missing ones."""
 
 from __future__ import annotations
 
+from . import options
+
 HELP = "write the self-contained HTML report (processed/report/index.html)"
 
 
 def add_arguments(p):
-    p.add_argument(
-        "--processed", default="processed", help="folder of the stage outputs (default processed/)"
-    )
-    p.add_argument(
-        "--labdata",
-        default="labdata",
-        metavar="DIR",
-        help="folder of the study's published tables; its Table 4 is shown for comparison "
+    options.add_processed(p, "folder of the stage outputs")
+    options.add_labdata(
+        p,
+        "folder of the study's published tables; its Table 4 is shown for comparison "
         "(default labdata/, skipped if absent)",
     )
     p.add_argument(
@@ -28,21 +26,16 @@ def add_arguments(p):
     )
 
 
-def run(args) -> int:
-    from ..io.report import read_stages, write_report
-    from ..report import render
+def show(out) -> None:
+    """Print where the page went and what it was built from."""
+    print(f"sandcal report: wrote {out.path} ({out.size / 1e6:.1f} MB)")
+    print(f"  from: {', '.join(out.present) or 'nothing yet'}")
+    if out.missing:
+        print(f"  not yet made: {', '.join(out.missing)} (the page says which command makes them)")
 
-    stages = read_stages(args.processed, args.labdata)
-    html = render(stages, table4_pressure=args.at)
-    path = write_report(html, args.processed)
-    present = [
-        n for n in ("experiments", "trendlines", "calibration") if getattr(stages, n) is not None
-    ]
-    missing = [
-        n for n in ("experiments", "trendlines", "calibration") if getattr(stages, n) is None
-    ]
-    print(f"sandcal report: wrote {path} ({len(html) / 1e6:.1f} MB)")
-    print(f"  from: {', '.join(present) or 'nothing yet'}")
-    if missing:
-        print(f"  not yet made: {', '.join(missing)} (the page says which command makes them)")
+
+def run(args) -> int:
+    from .. import pipeline
+
+    show(pipeline.report(args.processed, labdata=args.labdata, table4_pressure=args.at))
     return 0

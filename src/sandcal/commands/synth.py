@@ -13,15 +13,15 @@ HELP = "write the reconstructed campaign (from labdata/) into raw/"
 
 
 def add_arguments(p):
-    from ..synth import REPORT_SEED
+    from ..synth import BUNDLED_SEED
 
     p.add_argument("raw", nargs="?", default="raw", help="folder to write (default raw/)")
     p.add_argument("--labdata", default="labdata", help="published tables (default labdata/)")
     p.add_argument(
         "--seed",
         type=int,
-        default=REPORT_SEED,
-        help=f"random seed (default {REPORT_SEED}, the committed raw/)",
+        default=BUNDLED_SEED,
+        help=f"random seed (default {BUNDLED_SEED}, the committed raw/)",
     )
     p.add_argument(
         "--processed", default="processed", help="output folder for --truth (default processed/)"
@@ -51,7 +51,7 @@ def run(args) -> int:
     from ..io.rawlogs import write_campaign
 
     tables = read_labdata(args.labdata)
-    camp = synth.report_campaign(tables, seed=args.seed)
+    camp = synth.study_campaign(tables, seed=args.seed)
     cmd = f"sandcal synth {Path(args.raw).name} --seed {args.seed} --force"
     write_campaign(args.raw, camp.sessions, synth.readme_text(args.seed, cmd), force=args.force)
     print(

@@ -5,14 +5,14 @@ The public API:
 
 * :func:`fit_trendlines` ``(experiments) -> trendlines``
 * :func:`calibration_targets` ``(trendlines, points) -> targets``
-* :func:`rpm_at` ``(trendlines, pressure) -> table`` (the report's Table 4)
-* :func:`line_report` ``(trendlines, moisture, mass, run)``: statsmodels report
+* :func:`rpm_at` ``(trendlines, pressure) -> table`` (the study's Table 4)
+* :func:`line_summary` ``(trendlines, moisture, mass, run)``: statsmodels summary
 * :func:`summary` ``(trendlines) -> str``
 """
 
 from .core import CONFIDENCE, FREE_K, MIN_POINTS, R2_MIN, fit_trendlines
-from .report import LineReport, line_report, summary
 from .spec import REGIME_MEANINGS, STATUS_MEANINGS, TARGETS, TRENDLINES_ALL
+from .summary import LineSummary, line_summary, summary
 from .targets import calibration_targets, rpm_at
 
 __all__ = [
@@ -24,10 +24,10 @@ __all__ = [
     "STATUS_MEANINGS",
     "TARGETS",
     "TRENDLINES_ALL",
-    "LineReport",
+    "LineSummary",
     "calibration_targets",
     "fit_trendlines",
-    "line_report",
+    "line_summary",
     "rpm_at",
     "summary",
 ]

@@ -18,7 +18,7 @@ from .lines import line_value_var, ols_lines, step_stats, york_lines
 
 log = logging.getLogger(__name__)
 
-#: The report's lowest accepted R² of a trendline.
+#: The study's lowest accepted R² of a trendline.
 R2_MIN = 0.915
 #: A mass > 0 step within this many standard deviations of its run's initial-state
 #: line counts as free rotation.

@@ -210,11 +210,11 @@ def calibration_targets(trend: xr.Dataset, points) -> xr.Dataset:
 
 
 def rpm_at(trend: xr.Dataset, pressure: float) -> xr.Dataset:
-    """rpm per moisture and mass at one *pressure* [kPa], as the report's Table 4.
+    """rpm per moisture and mass at one *pressure* [kPa], as the study's Table 4.
 
     Per run: the uncorrected trendline value (0 where it is <= 0 or the step is
     a stall), read from the contact line even where the sand dried and the
-    shaft jumped back to free rotation at that pressure (as the report read its
+    shaft jumped back to free rotation at that pressure (as the study read its
     Table 4 from the trendlines); the run's initial-state line where the whole
     line is free rotation. ``regime`` says what was measured at the pressure.
     ``pooled_rpm`` is the mean over runs, ``pooled_rpm_sd``

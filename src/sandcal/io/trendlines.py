@@ -63,3 +63,42 @@ def open_trendlines(path) -> xr.Dataset:
         )
     S.check(ds, S.TRENDLINES, source=os.fspath(path))
     return ds
+
+
+def rpm_table_csv(tab: xr.Dataset) -> str:
+    """The CSV text of ``sandcal fit --at``: ``fit.rpm_at(trend, pressure)`` as rows."""
+    from ..fit.spec import REGIME_MEANINGS
+
+    lines = [
+        f"# sandcal fit --at {tab.attrs['pressure']:g}: rpm per moisture and mass at "
+        f"{tab.attrs['pressure']:g} kPa (gauge), from the trendlines of a campaign; "
+        "rpm is the mean over runs, rpm_sd the between-run sd, runs the runs with a value; "
+        "rpm_corrected the mean after the initial-state baseline correction; "
+        "regime_run<N> is each run's regime at that pressure.",
+        "moisture_percent,mass_kg,rpm,rpm_sd,runs,rpm_corrected,"
+        + ",".join(f"rpm_run{r}" for r in tab["run"].values)
+        + ","
+        + ",".join(f"regime_run{r}" for r in tab["run"].values),
+    ]
+
+    def f(v):
+        return "" if v != v else f"{v:.1f}"
+
+    for m in tab["moisture"].values:
+        for a in tab["mass"].values:
+            s = tab.sel(moisture=m, mass=a)
+            runs = [f(float(v)) for v in s["rpm"].values]
+            regs = [REGIME_MEANINGS[int(v)] for v in s["regime"].values]
+            lines.append(
+                f"{float(m):g},{float(a):g},{f(float(s['pooled_rpm']))},"
+                f"{f(float(s['pooled_rpm_sd']))},{int(s['n_runs'])},"
+                f"{f(float(s['pooled_rpm_corrected']))}," + ",".join(runs) + "," + ",".join(regs)
+            )
+    return "\n".join(lines) + "\n"
+
+
+def write_rpm_table(tab: xr.Dataset, dest) -> Path:
+    """Write :func:`rpm_table_csv` of *tab* to *dest* atomically; returns the path."""
+    from .atomic import write_text_atomic
+
+    return write_text_atomic(Path(dest), rpm_table_csv(tab))

@@ -1,4 +1,4 @@
-"""Per-line statsmodels reports and the text summary of a fit."""
+"""Per-line statsmodels summaries and the text summary of a fit."""
 
 from __future__ import annotations
 
@@ -13,8 +13,8 @@ from . import spec as S
 
 
 @dataclass
-class LineReport:
-    """Full statsmodels report of one trendline.
+class LineSummary:
+    """Full statsmodels summary of one trendline.
 
     Attributes
     ----------
@@ -52,7 +52,7 @@ class LineReport:
         )
 
 
-def line_report(trend: xr.Dataset, moisture: float, mass: float, run: int) -> LineReport:
+def line_summary(trend: xr.Dataset, moisture: float, mass: float, run: int) -> LineSummary:
     """Refit one line with statsmodels from the readings stored in *trend*.
 
     Parameters
@@ -76,7 +76,7 @@ def line_report(trend: xr.Dataset, moisture: float, mass: float, run: int) -> Li
     use = np.isin(reg, (S.CONTACT, S.INITIAL))[:, None] & np.isfinite(y) & (y != 0)
     steps = use.any(axis=1)
     if steps.sum() < 3:
-        raise InputError("the line has fewer than 3 fitted steps; no report", value=key)
+        raise InputError("the line has fewer than 3 fitted steps; no summary", value=key)
     xx = np.broadcast_to(x[:, None], y.shape)[use]
     yy = y[use]
     ols = sm.OLS(yy, sm.add_constant(xx)).fit()
@@ -89,7 +89,7 @@ def line_report(trend: xr.Dataset, moisture: float, mass: float, run: int) -> Li
         if np.isfinite(scale)
         else wls.fit()
     )
-    return LineReport(key, ols, wls, xx, yy)
+    return LineSummary(key, ols, wls, xx, yy)
 
 
 def summary(trend: xr.Dataset) -> str:

@@ -1,0 +1,62 @@
+"""Options shared by several commands, defined once."""
+
+from __future__ import annotations
+
+import math
+
+PROCESSED = "processed"
+
+
+def add_raw(p, help="folder of lab-log session folders (default raw/)"):
+    """The positional ``RAW`` folder (default ``raw/``)."""
+    p.add_argument("raw", nargs="?", default="raw", help=help)
+
+
+def add_processed(p, what="output folder"):
+    """``--processed DIR`` (default ``processed/``): *what* the folder holds."""
+    p.add_argument(
+        "--processed", default=PROCESSED, metavar="DIR", help=f"{what} (default processed/)"
+    )
+
+
+def add_labdata(p, help="folder of the study's published tables (default labdata/)"):
+    """``--labdata DIR`` (default ``labdata/``)."""
+    p.add_argument("--labdata", default="labdata", metavar="DIR", help=help)
+
+
+def add_calibration(p, *, workers: int, workers_help: str):
+    """The options of a calibration run: ``--points``, ``--preset``, ``--simulator``,
+    ``--workers``."""
+    p.add_argument(
+        "--points",
+        default="300,400,500",
+        metavar="P1,P2,...",
+        help="pressure points [kPa] (default 300,400,500)",
+    )
+    p.add_argument(
+        "--preset",
+        choices=("smoke", "fast", "report"),
+        default="fast",
+        help="DEM preset (default fast)",
+    )
+    p.add_argument(
+        "--simulator",
+        choices=("dem", "standin"),
+        default="dem",
+        help="dem: LAMMPS (default); standin: the analytic stand-in (a demonstration "
+        "with a known answer, not the rig)",
+    )
+    p.add_argument("--workers", type=int, default=workers, metavar="N", help=workers_help)
+
+
+def floats(text: str, what: str) -> list[float]:
+    """Comma-separated finite numbers, or an InputError naming option *what*."""
+    from ..errors import InputError
+
+    try:
+        vals = [float(x) for x in text.split(",") if x.strip()]
+    except ValueError:
+        vals = []
+    if not vals or any(not math.isfinite(v) for v in vals):
+        raise InputError(f"{what} wants comma-separated numbers", value=text)
+    return vals

@@ -1,0 +1,303 @@
+"""The stages of sandcal on a processed folder: the one API under the CLI, the
+demo and the notebook.
+
+Each function runs one stage the way its ``sandcal`` command does, reading the
+previous stage's output from *processed* and writing its own there::
+
+    ingest(raw, processed)   # raw/ -> experiments.nc
+    fit(processed)           # experiments.nc -> trendlines.nc (+ figures, rpm table)
+    calibrate(processed)     # trendlines.nc -> calibration.nc (+ CSV, figures)
+    report(processed)        # whatever exists -> report/index.html
+
+They call the pure stage functions (:mod:`sandcal.ingest`, :mod:`sandcal.fit`,
+:mod:`sandcal.calibrate`, :mod:`sandcal.report`) and the readers and writers of
+:mod:`sandcal.io`; they print nothing (the commands decide what a person sees)
+and return what they made.
+"""
+
+from __future__ import annotations
+
+import datetime as dt
+import json
+import os
+import shlex
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from .fit import FREE_K, MIN_POINTS, R2_MIN
+
+#: File names of the stage outputs in a processed folder.
+EXPERIMENTS = "experiments.nc"
+TRENDLINES = "trendlines.nc"
+CALIBRATION = "calibration.nc"
+FIGURES = "figures"
+
+PathLike = str | os.PathLike
+
+
+def ingest(
+    raw: PathLike = "raw",
+    processed: PathLike = "processed",
+    *,
+    expected_repeats: int = 5,
+    command: str | None = None,
+    show_progress: bool = True,
+):
+    """Read the lab logs in *raw* into ``<processed>/experiments.nc``.
+
+    Returns
+    -------
+    sandcal.ingest.IngestSummary
+        What was read (``.lines()`` is the text ``sandcal ingest`` prints).
+    """
+    from .ingest import ingest_folder
+
+    if command is None:
+        command = f"sandcal ingest {raw} --processed {processed}"
+    return ingest_folder(
+        raw,
+        Path(processed) / EXPERIMENTS,
+        command=command,
+        expected_repeats=expected_repeats,
+        show_progress=show_progress,
+    )
+
+
+@dataclass
+class FitOutput:
+    """What :func:`fit` made."""
+
+    trendlines: object
+    path: Path
+    figures: list[Path] = field(default_factory=list)
+    #: ``rpm_at(trendlines, at)`` and its CSV, when *at* was given
+    table: object = None
+    table_path: Path | None = None
+
+
+def fit(
+    processed: PathLike = "processed",
+    *,
+    experiments: PathLike | None = None,
+    r2_min: float = R2_MIN,
+    free_k: float = FREE_K,
+    min_points: int = MIN_POINTS,
+    at: float | None = None,
+    figures: bool = True,
+) -> FitOutput:
+    """Fit the trendlines to ``<processed>/experiments.nc`` (or *experiments*).
+
+    Writes ``trendlines.nc``, the fit figures under ``figures/`` (unless
+    *figures* is false) and, with *at* [kPa], ``rpm_at_<at>kPa.csv``.
+    """
+    from . import __version__
+    from .fit import fit_trendlines, rpm_at
+    from .io.experiments import open_experiments
+    from .io.report import sha256_file
+    from .io.trendlines import write_rpm_table, write_trendlines
+
+    processed = Path(processed)
+    src = Path(experiments) if experiments else processed / EXPERIMENTS
+    ds = open_experiments(src)
+    trend = fit_trendlines(ds, r2_min=r2_min, free_k=free_k, min_points=min_points)
+    parts = ["sandcal", "fit", "--processed", str(processed)]
+    if experiments:
+        parts += ["--experiments", str(experiments)]
+    parts += ["--r2-min", f"{r2_min:g}", "--free-k", f"{free_k:g}", "--min-points", str(min_points)]
+    if at is not None:
+        parts += ["--at", f"{at:g}"]
+    trend.attrs.update(
+        sandcal_version=__version__,
+        command=shlex.join(parts),
+        created=dt.datetime.now(dt.UTC).isoformat(timespec="seconds"),
+        source_sha256=json.dumps({src.name: sha256_file(src)}),
+    )
+    if "source_sha256" in ds.attrs:
+        trend.attrs["experiments_source_sha256"] = ds.attrs["source_sha256"]
+    out = FitOutput(trend, write_trendlines(trend, processed / TRENDLINES))
+    if figures:
+        out.figures = fit_figures(trend, processed / FIGURES, at)
+    if at is not None:
+        out.table = rpm_at(trend, at)
+        out.table_path = write_rpm_table(out.table, processed / f"rpm_at_{at:g}kPa.csv")
+    return out
+
+
+def fit_figures(trend, figdir: PathLike, at: float | None = None) -> list[Path]:
+    """Draw the fit figures into *figdir* (PNG, replaced atomically).
+
+    The rpm-vs-moisture figure is at *at* [kPa], by default the highest pressure.
+    """
+    return _save(_fit_drawings(trend, at), Path(figdir))
+
+
+def _fit_drawings(trend, at):
+    """Draw the fit figures one at a time: ``(axes, file name)``."""
+    from .fit import rpm_at
+    from .plot import fit as plot
+
+    for m in trend["moisture"].values:
+        yield plot.plot_trendlines(trend, m), f"trendlines_{float(m):g}pct.png"
+        yield (
+            plot.plot_trendlines(trend, m, corrected=True),
+            f"trendlines_{float(m):g}pct_corrected.png",
+        )
+    yield plot.plot_initial_states(trend), "initial_states.png"
+    p = at if at is not None else float(trend["pressure"].max())
+    yield plot.plot_rpm_vs_moisture(rpm_at(trend, p)), f"rpm_vs_moisture_{p:g}kPa.png"
+
+
+def _save(drawings, figdir: Path) -> list[Path]:
+    """Save each ``(axes, name)`` of *drawings* under *figdir* as it is drawn."""
+    import matplotlib
+
+    matplotlib.use("Agg", force=False)
+    from .io.netcdf import save_figure
+
+    return [save_figure(ax, figdir / name) for ax, name in drawings]
+
+
+@dataclass
+class CalibrationOutput:
+    """What :func:`calibrate` made."""
+
+    calibration: object
+    path: Path
+    csv_path: Path
+    figures: list[Path] = field(default_factory=list)
+
+
+def simulator(kind: str = "dem", processed: PathLike = "processed", *, preset="fast", mpi_ranks=1):
+    """The simulator of a calibration: ``"dem"`` (LAMMPS, its run folders under
+    ``<processed>/cache/dem``) or ``"standin"`` (the analytic stand-in)."""
+    if kind == "standin":
+        from .standin import StandIn
+
+        return StandIn()
+    from .errors import WorkError
+
+    try:
+        from .dem import Simulator
+    except ImportError as exc:  # pragma: no cover - depends on the installation
+        raise WorkError(f"the LAMMPS model is not available ({exc})") from None
+    return Simulator(preset=preset, mpi_ranks=mpi_ranks, workdir=Path(processed) / "cache" / "dem")
+
+
+def calibrate(
+    processed: PathLike = "processed",
+    sim="dem",
+    *,
+    points: Sequence[float] = (300.0, 400.0, 500.0),
+    moistures: Sequence[float] | None = None,
+    masses=None,
+    trendlines: PathLike | None = None,
+    preset: str = "fast",
+    mpi_ranks: int = 1,
+    workers: int = 1,
+    client=None,
+    max_runs: int = 80,
+    t_stall_guess: float | None = None,
+    seed: int = 1,
+    figures: bool = True,
+) -> CalibrationOutput:
+    """Calibrate against ``<processed>/trendlines.nc`` (or *trendlines*).
+
+    *sim* is ``"dem"``, ``"standin"`` (see :func:`simulator`) or a simulator
+    object. Runs are cached under ``<processed>/cache/runs``, so a rerun repeats
+    nothing. Writes ``calibration.nc``, ``model_vs_experiment.csv`` and the
+    calibration figures under ``figures/`` (unless *figures* is false).
+    """
+    from .calibrate import Settings
+    from .calibrate import calibrate as run_calibration
+    from .fit import calibration_targets
+    from .io.calibration import write_calibration, write_model_vs_experiment
+    from .io.trendlines import open_trendlines
+
+    processed = Path(processed)
+    kind = sim if isinstance(sim, str) else None
+    if kind is not None:
+        sim = simulator(kind, processed, preset=preset, mpi_ranks=mpi_ranks)
+    trend = open_trendlines(Path(trendlines) if trendlines else processed / TRENDLINES)
+    guess = t_stall_guess or getattr(sim, "t_stall_guess", None) or 5.0
+    ds = run_calibration(
+        calibration_targets(trend, list(points)),
+        sim,
+        points=list(points),
+        moistures=moistures,
+        masses=masses,
+        cache=processed / "cache" / "runs",
+        workers=workers,
+        client=client,
+        settings=Settings(t_stall_guess=float(guess), max_runs=max_runs, seed=seed),
+    )
+    opts = {"points": ",".join(f"{p:g}" for p in points), "preset": preset}
+    opts |= {"simulator": kind, "workers": workers, "mpi_ranks": mpi_ranks}
+    ds.attrs["command"] = "sandcal calibrate " + " ".join(
+        f"--{k.replace('_', '-')} {v}" for k, v in opts.items() if v is not None
+    )
+    out = CalibrationOutput(
+        ds,
+        write_calibration(ds, processed / CALIBRATION),
+        write_model_vs_experiment(ds, processed / "model_vs_experiment.csv"),
+    )
+    if figures:
+        out.figures = calibration_figures(ds, processed / FIGURES)
+    return out
+
+
+def calibration_figures(cal, figdir: PathLike) -> list[Path]:
+    """Draw the calibration figures into *figdir* (PNG, replaced atomically)."""
+    return _save(_calibration_drawings(cal), Path(figdir))
+
+
+def _calibration_drawings(cal):
+    """Draw the calibration figures one at a time: ``(axes, file name)``."""
+    from .plot import calibration as pc
+
+    yield pc.plot_period(cal), "calibration_period.png"
+    yield pc.plot_ced(cal), "calibration_ced.png"
+    for m in cal["moisture"].values:
+        yield pc.plot_model_vs_experiment(cal, m), f"model_vs_experiment_{float(m):g}pct.png"
+
+
+@dataclass
+class ReportOutput:
+    """What :func:`report` made."""
+
+    path: Path
+    stages: object
+    #: length of the page [characters]
+    size: int
+
+    @property
+    def present(self) -> list[str]:
+        """The stages the page was built from."""
+        return [
+            n
+            for n in ("experiments", "trendlines", "calibration")
+            if getattr(self.stages, n) is not None
+        ]
+
+    @property
+    def missing(self) -> list[str]:
+        """The stages not made yet (the page names their commands)."""
+        return [n for n in ("experiments", "trendlines", "calibration") if n not in self.present]
+
+
+def report(
+    processed: PathLike = "processed",
+    *,
+    labdata: PathLike | None = "labdata",
+    table4_pressure: float = 700.0,
+) -> ReportOutput:
+    """Write ``<processed>/report/index.html`` from whatever stages have run.
+
+    The study's Table 4 is read from *labdata* when it is there.
+    """
+    from .io.report import read_stages, write_report
+    from .report import render
+
+    stages = read_stages(processed, labdata)
+    html = render(stages, table4_pressure=table4_pressure)
+    return ReportOutput(write_report(html, processed), stages, len(html))
