@@ -289,7 +289,7 @@ def test_the_old_report_option_still_prints_a_summary_and_says_it_is_deprecated(
     assert rc == 0
     assert "WLS on the step means" in out.out
     assert "--report is deprecated; use --summary" in out.err
-    assert (
-        "--report"
-        not in cli.build_parser()._subparsers._group_actions[0].choices["fit"].format_help()
-    )
+    with pytest.raises(SystemExit):
+        cli.main(["fit", "--help"])
+    helptext = capsys.readouterr().out
+    assert "--summary" in helptext and "--report" not in helptext
