@@ -92,6 +92,13 @@ def line_summary(trend: xr.Dataset, moisture: float, mass: float, run: int) -> L
     return LineSummary(key, ols, wls, xx, yy)
 
 
+def _lines_where(trend: xr.Dataset, mask: xr.DataArray):
+    """The (moisture, mass, run) of each line where *mask* is true."""
+    where = np.nonzero(mask.values)
+    coords = [trend[d].values[i] for d, i in zip(schema.LINE_DIMS, where, strict=True)]
+    return zip(*coords, strict=True)
+
+
 def summary(trend: xr.Dataset) -> str:
     """A short text summary of *trend*: line counts, flags, the failing lines."""
     st = trend["line_status"]
@@ -103,25 +110,13 @@ def summary(trend: xr.Dataset) -> str:
     r2_min = float(trend.attrs.get("r2_min", np.nan))
     low = trend["r2_low"].astype(bool)
     lines.append(f"R2 below {r2_min:g}: {int(low.sum())} line(s)")
-    for m, a, r in zip(
-        *[
-            trend[d].values[i]
-            for d, i in zip(schema.LINE_DIMS, np.nonzero(low.values), strict=True)
-        ],
-        strict=True,
-    ):
+    for m, a, r in _lines_where(trend, low):
         r2 = float(trend["r2"].sel(moisture=m, mass=a, run=r))
         lines.append(f"  moisture {m:g} %, mass {a:g} kg, run {r}: R2 = {r2:.3f}")
     few = st == S.TOO_FEW
     if bool(few.any()):
         lines.append("too few contact points (not fitted):")
-        for m, a, r in zip(
-            *[
-                trend[d].values[i]
-                for d, i in zip(schema.LINE_DIMS, np.nonzero(few.values), strict=True)
-            ],
-            strict=True,
-        ):
+        for m, a, r in _lines_where(trend, few):
             k = int(trend["n_steps"].sel(moisture=m, mass=a, run=r))
             lines.append(f"  moisture {m:g} %, mass {a:g} kg, run {r}: {k} step(s)")
     reg = trend["regime"]
