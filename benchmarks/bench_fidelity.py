@@ -30,7 +30,7 @@ import numpy as np
 
 from sandcal.dem import Simulator
 from sandcal.io.labdata import read_bulk_density
-from sandcal.simulation import SimParams
+from sandcal.seam import SimParams
 
 STUDY_CED = {0.0: 0.0, 2.0: 5000.0, 4.0: 9000.0}
 

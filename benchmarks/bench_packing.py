@@ -34,7 +34,7 @@ import numpy as np
 
 from sandcal.dem import Simulator, engine
 from sandcal.dem import config as cf
-from sandcal.simulation import SimParams
+from sandcal.seam import SimParams
 
 
 def bed_positions(restart: Path) -> tuple[np.ndarray, np.ndarray]:

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import datetime as dt
 import json
+import logging
 import os
 import shlex
 from collections.abc import Sequence
@@ -26,6 +27,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from .fit import FREE_K, MIN_POINTS, R2_MIN
+
+log = logging.getLogger(__name__)
 
 #: File names of the stage outputs in a processed folder.
 EXPERIMENTS = "experiments.nc"
@@ -199,14 +202,17 @@ def calibrate(
     max_runs: int = 80,
     t_stall_guess: float | None = None,
     seed: int = 1,
+    bulk_density: PathLike | None = None,
     figures: bool = True,
 ) -> CalibrationOutput:
     """Calibrate against ``<processed>/trendlines.nc`` (or *trendlines*).
 
     *sim* is ``"dem"``, ``"standin"`` (see :func:`simulator`) or a simulator
     object. Runs are cached under ``<processed>/cache/runs``, so a rerun repeats
-    nothing. Writes ``calibration.nc``, ``model_vs_experiment.csv`` and the
-    calibration figures under ``figures/`` (unless *figures* is false).
+    nothing. *bulk_density* is the CSV of the bulk density per moisture
+    (default ``labdata/bulk_density.csv``, where it exists). Writes
+    ``calibration.nc``, ``model_vs_experiment.csv`` and the calibration figures
+    under ``figures/`` (unless *figures* is false).
     """
     from .calibrate import Settings
     from .calibrate import calibrate as run_calibration
@@ -220,8 +226,15 @@ def calibrate(
         sim = simulator(kind, processed, preset=preset, mpi_ranks=mpi_ranks)
     trend = open_trendlines(Path(trendlines) if trendlines else processed / TRENDLINES)
     guess = t_stall_guess or getattr(sim, "t_stall_guess", None) or 5.0
+    targets = calibration_targets(trend, list(points))
+    settings = Settings(
+        t_stall_guess=float(guess),
+        max_runs=max_runs,
+        seed=seed,
+        bulk_density=_bulk_density(bulk_density, targets, moistures),
+    )
     ds = run_calibration(
-        calibration_targets(trend, list(points)),
+        targets,
         sim,
         points=list(points),
         moistures=moistures,
@@ -229,7 +242,7 @@ def calibrate(
         cache=processed / "cache" / "runs",
         workers=workers,
         client=client,
-        settings=Settings(t_stall_guess=float(guess), max_runs=max_runs, seed=seed),
+        settings=settings,
     )
     opts = {"points": ",".join(f"{p:g}" for p in points), "preset": preset}
     opts |= {"simulator": kind, "workers": workers, "mpi_ranks": mpi_ranks}
@@ -244,6 +257,26 @@ def calibrate(
     if figures:
         out.figures = calibration_figures(ds, processed / FIGURES)
     return out
+
+
+def _bulk_density(path, targets, moistures) -> dict[float, float]:
+    """Bulk density per moisture from *path* (default ``labdata/bulk_density.csv``
+    where it exists); every moisture to calibrate must have one."""
+    from .errors import InputError
+    from .io.labdata import read_bulk_density
+
+    default = Path("labdata") / "bulk_density.csv"
+    if path is None and not default.is_file():
+        log.warning("no %s: every bed gets the simulator's default bulk density", default)
+        return {}
+    path = default if path is None else Path(path)
+    table = read_bulk_density(path)
+    wanted = moistures if moistures is not None else targets["moisture"].values
+    lacking = [float(m) for m in wanted if float(m) not in table]
+    if lacking:
+        msg = f"no bulk density for {lacking[0]:g} % moisture (add a row)"
+        raise InputError(msg, file=path, value=lacking[0])
+    return table
 
 
 def calibration_figures(cal, figdir: PathLike) -> list[Path]:
