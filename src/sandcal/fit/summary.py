@@ -1,4 +1,4 @@
-"""Per-line statsmodels reports and the text summary of a fit."""
+"""Per-line statsmodels summaries and the text summary of a fit."""
 
 from __future__ import annotations
 
@@ -13,8 +13,8 @@ from . import spec as S
 
 
 @dataclass
-class LineReport:
-    """Full statsmodels report of one trendline.
+class LineSummary:
+    """Full statsmodels summary of one trendline.
 
     Attributes
     ----------
@@ -52,7 +52,7 @@ class LineReport:
         )
 
 
-def line_report(trend: xr.Dataset, moisture: float, mass: float, run: int) -> LineReport:
+def line_summary(trend: xr.Dataset, moisture: float, mass: float, run: int) -> LineSummary:
     """Refit one line with statsmodels from the readings stored in *trend*.
 
     Parameters
@@ -76,7 +76,7 @@ def line_report(trend: xr.Dataset, moisture: float, mass: float, run: int) -> Li
     use = np.isin(reg, (S.CONTACT, S.INITIAL))[:, None] & np.isfinite(y) & (y != 0)
     steps = use.any(axis=1)
     if steps.sum() < 3:
-        raise InputError("the line has fewer than 3 fitted steps; no report", value=key)
+        raise InputError("the line has fewer than 3 fitted steps; no summary", value=key)
     xx = np.broadcast_to(x[:, None], y.shape)[use]
     yy = y[use]
     ols = sm.OLS(yy, sm.add_constant(xx)).fit()
@@ -89,7 +89,14 @@ def line_report(trend: xr.Dataset, moisture: float, mass: float, run: int) -> Li
         if np.isfinite(scale)
         else wls.fit()
     )
-    return LineReport(key, ols, wls, xx, yy)
+    return LineSummary(key, ols, wls, xx, yy)
+
+
+def _lines_where(trend: xr.Dataset, mask: xr.DataArray):
+    """The (moisture, mass, run) of each line where *mask* is true."""
+    where = np.nonzero(mask.values)
+    coords = [trend[d].values[i] for d, i in zip(schema.LINE_DIMS, where, strict=True)]
+    return zip(*coords, strict=True)
 
 
 def summary(trend: xr.Dataset) -> str:
@@ -103,25 +110,13 @@ def summary(trend: xr.Dataset) -> str:
     r2_min = float(trend.attrs.get("r2_min", np.nan))
     low = trend["r2_low"].astype(bool)
     lines.append(f"R2 below {r2_min:g}: {int(low.sum())} line(s)")
-    for m, a, r in zip(
-        *[
-            trend[d].values[i]
-            for d, i in zip(schema.LINE_DIMS, np.nonzero(low.values), strict=True)
-        ],
-        strict=True,
-    ):
+    for m, a, r in _lines_where(trend, low):
         r2 = float(trend["r2"].sel(moisture=m, mass=a, run=r))
         lines.append(f"  moisture {m:g} %, mass {a:g} kg, run {r}: R2 = {r2:.3f}")
     few = st == S.TOO_FEW
     if bool(few.any()):
         lines.append("too few contact points (not fitted):")
-        for m, a, r in zip(
-            *[
-                trend[d].values[i]
-                for d, i in zip(schema.LINE_DIMS, np.nonzero(few.values), strict=True)
-            ],
-            strict=True,
-        ):
+        for m, a, r in _lines_where(trend, few):
             k = int(trend["n_steps"].sel(moisture=m, mass=a, run=r))
             lines.append(f"  moisture {m:g} %, mass {a:g} kg, run {r}: {k} step(s)")
     reg = trend["regime"]
