@@ -190,3 +190,47 @@ def dumps_block(every: int) -> str:
         f"dump            d_imp impeller custom {every} dump/impeller.*.lammpstrj "
         "id type radius x y z fx fy fz"
     )
+
+
+#: ``dump image`` keywords of the snapshot pictures: atoms coloured by type (sand
+#: tan, impeller red) at their own diameter, seen from 35 degrees above the
+#: horizon (55 from the vertical), across the paddle; the sand in front of the
+#: paddle's vertical plane is left out (``thresh``), so the paddle shows inside
+#: the bed. ``center s 0.5 0.5 0.3`` and ``zoom 2.6`` frame the drum's lower part.
+IMAGE_ARGS = (
+    "type diameter view 55 v_img_phi center s 0.5 0.5 0.3 zoom 2.6 size 960 540 "
+    "box no 0.0 ssao yes 4539 0.6"
+)
+IMAGE_MODIFY = "acolor 1 tan acolor 2 red backcolor white thresh v_img_show > 0.5"
+
+
+def image_blocks(every: int, final: bool) -> dict[str, str]:
+    """``@images`` (before the run: a picture every *every* steps, ``image/snap.*.jpg``)
+    and ``@snapshot`` (after the run: ``snapshot.jpg``) of LAMMPS ``dump image``.
+
+    Both are comments when off (``numerics.image_every = 0``, ``image_final = false``).
+    The view turns with the paddle: its azimuth follows impeller sphere 1 (a tip).
+    """
+    if every <= 0 and not final:
+        return {
+            "images": "# snapshot pictures off (numerics.image_every = 0)",
+            "snapshot": "# no final snapshot (numerics.image_final = false)",
+        }
+    lines = [
+        "# ---- snapshot pictures of the bed and the paddle (LAMMPS dump image, JPEG) ----",
+        "# camera across the paddle (azimuth from the tip sphere, atom 1); sand on the",
+        "# camera's side of the paddle's vertical plane is not drawn",
+        "variable        img_a equal atan2(y[1],x[1])",
+        "variable        img_phi equal v_img_a*180.0/PI+90.0",
+        'variable        img_show atom "(type==2)||(y*cos(v_img_a)-x*sin(v_img_a)<0.0)"',
+    ]
+    if every > 0:
+        lines += [
+            "shell           mkdir image",
+            f"dump            d_img all image {every} image/snap.*.jpg {IMAGE_ARGS}",
+            f"dump_modify     d_img {IMAGE_MODIFY}",
+        ]
+    snapshot = "# no final snapshot (numerics.image_final = false)"
+    if final or every > 0:
+        snapshot = f"write_dump      all image snapshot.jpg {IMAGE_ARGS} modify {IMAGE_MODIFY}"
+    return {"images": "\n".join(lines), "snapshot": snapshot}

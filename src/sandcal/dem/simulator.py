@@ -337,9 +337,10 @@ class Simulator:
         values["bed_file"] = str(bed.resolve())
         self._write_contact(rundir)
         dumps = deck.dumps_block(int(c["numerics"]["dump_every"]))
-        text = deck.render("run.in", header=deck.header(values), dumps=dumps)
+        images = deck.image_blocks(int(c["numerics"]["image_every"]), c["numerics"]["image_final"])
+        text = deck.render("run.in", header=deck.header(values), dumps=dumps, **images)
         write_text_atomic(rundir / "run.in", text)
-        for stale in ("series.dat", "log.lammps", "series.nc"):
+        for stale in ("series.dat", "log.lammps", "series.nc", "snapshot.jpg"):
             with contextlib.suppress(FileNotFoundError):
                 (rundir / stale).unlink()
 
