@@ -1,0 +1,148 @@
+"""Run the LAMMPS model once at chosen conditions, to look at. The drive (period,
+stall torque at --pressure) and the CED (at --moisture) come from
+DIR/calibration.nc: at a calibrated point its own values, between points the
+calibration's best fitted mapping (lowest AIC), else the nearest calibrated
+point. --ced, --period and --t-stall set them by hand (all three: no
+calibration needed). The bed's bulk density is that of the moisture content in
+labdata/bulk_density.csv. Prints the steady rpm with its standard error and the
+torques; writes to OUT the time series (series.nc), particle dumps that OVITO
+and ParaView open (dump/*.lammpstrj), a snapshot picture of the bed and the
+paddle at the end of the run (snapshot.jpg), the deck and the LAMMPS log."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+HELP = "one LAMMPS run at chosen moisture, mass and pressure (rpm, series.nc, dump, picture)"
+
+
+def add_arguments(p):
+    p.add_argument(
+        "--moisture", type=float, required=True, metavar="PCT", help="moisture content [%%]"
+    )
+    p.add_argument("--mass", type=float, required=True, metavar="KG", help="added sand [kg]")
+    p.add_argument(
+        "--pressure",
+        type=float,
+        default=None,
+        metavar="KPA",
+        help="air pressure [kPa] whose drive is taken from the calibration "
+        "(not needed with --period and --t-stall)",
+    )
+    p.add_argument(
+        "--preset",
+        choices=("smoke", "fast", "report"),
+        default="fast",
+        help="DEM preset (default fast)",
+    )
+    p.add_argument(
+        "--processed",
+        default="processed",
+        metavar="DIR",
+        help="folder of calibration.nc; the run and its bed are kept in DIR/cache/dem "
+        "(default processed/)",
+    )
+    p.add_argument(
+        "--out",
+        default=None,
+        metavar="OUT",
+        help="folder of the outputs (default DIR/simulate/<moisture>pct_<mass>kg_<pressure>kPa)",
+    )
+    p.add_argument("--ced", type=float, default=None, metavar="J_M3", help="CED [J/m^3] by hand")
+    p.add_argument("--period", type=float, default=None, metavar="S", help="drive period [s]")
+    p.add_argument(
+        "--t-stall", type=float, default=None, metavar="NM", help="motor stall torque [N m]"
+    )
+    p.add_argument("--seed", type=int, default=1, help="bed seed (default 1, as calibrate)")
+    p.add_argument(
+        "--bulk-density",
+        default=None,
+        metavar="CSV",
+        help="bulk density per moisture content (default labdata/bulk_density.csv)",
+    )
+    p.add_argument(
+        "--dump-every",
+        type=int,
+        default=None,
+        metavar="STEPS",
+        help="particle dump every this many steps (default: about every 0.05 s "
+        "of simulated time; 0: none)",
+    )
+    p.add_argument(
+        "--image-every",
+        type=int,
+        default=0,
+        metavar="STEPS",
+        help="also a picture every this many steps in OUT/image/ (default 0: only the "
+        "final snapshot)",
+    )
+    p.add_argument("--mpi-ranks", type=int, default=1, metavar="M", help="MPI ranks (default 1)")
+
+
+def _default_out(processed: Path, c) -> Path:
+    p = f"_{c.pressure:g}kPa" if c.pressure is not None else ""
+    return processed / "simulate" / f"{c.moisture:g}pct_{c.mass:g}kg{p}"
+
+
+def run(args) -> int:
+    from ..errors import InputError
+    from ..single import conditions, simulate_one
+
+    processed = Path(args.processed)
+    if args.mpi_ranks < 1:
+        raise InputError("--mpi-ranks must be at least 1", value=args.mpi_ranks)
+    for flag, v in (("--dump-every", args.dump_every), ("--image-every", args.image_every)):
+        if v is not None and v < 0:
+            raise InputError(f"{flag} must be >= 0", value=v)
+    c = conditions(
+        moisture=args.moisture,
+        mass=args.mass,
+        pressure=args.pressure,
+        ced=args.ced,
+        period=args.period,
+        t_stall=args.t_stall,
+        calibration=processed / "calibration.nc",
+        bulk_density=args.bulk_density,
+    )
+    out = Path(args.out) if args.out else _default_out(processed, c)
+    print(
+        f"moisture {c.moisture:g} %, mass {c.mass:g} kg"
+        + (f", pressure {c.pressure:g} kPa" if c.pressure is not None else "")
+        + f", preset {args.preset}"
+    )
+    print(f"  period  {c.period:.5g} s      ({c.sources['period']})")
+    print(f"  T_stall {c.t_stall:.5g} N m    ({c.sources['t_stall']})")
+    print(f"  CED     {c.ced:.5g} J/m^3  ({c.sources['ced']})")
+    print(f"  bulk density {c.bulk_density:.5g} kg/m^3 ({c.sources['bulk_density']})")
+    done = simulate_one(
+        c,
+        out,
+        preset=args.preset,
+        workdir=processed / "cache" / "dem",
+        seed=args.seed,
+        dump_every=args.dump_every,
+        image_every=args.image_every,
+        mpi_ranks=args.mpi_ranks,
+    )
+    r = done.result
+    print(f"run folder: {done.files.get('run_folder')}")
+    if not r.ok:
+        print(f"the run failed: {r.reason}")
+        if r.log_tail:
+            print("last lines of the LAMMPS output:\n" + r.log_tail[-2000:])
+        return 1
+    steady = "steady" if r.steady else f"NOT steady by t = {r.extra.get('t_end', 0):.2f} s"
+    print(f"rpm {r.rpm:.1f} ± {r.rpm_se:.1f} ({steady})")
+    print(
+        f"torques [N m]: sand {r.sand_torque:.4g} ± {r.sand_torque_se:.2g}, "
+        f"motor {r.motor_torque:.4g}, friction {r.friction_torque:.4g}"
+    )
+    for key, what in (
+        ("series", "time series"),
+        ("dump", "particle dumps (OVITO, ParaView)"),
+        ("snapshot", "snapshot picture"),
+        ("image", "pictures"),
+    ):
+        if key in done.files:
+            print(f"wrote {done.files[key]}  ({what})")
+    return 0
