@@ -171,9 +171,16 @@ class CalibrationOutput:
     figures: list[Path] = field(default_factory=list)
 
 
+#: Overrides of the DEM configuration for calibration runs: each run draws one
+#: snapshot picture of the bed and the paddle at its end (``snapshot.jpg`` in its
+#: folder, for the report); this does not change the run's numbers.
+CALIBRATION_CONFIG = {"numerics": {"image_final": True}}
+
+
 def simulator(kind: str = "dem", processed: PathLike = "processed", *, preset="fast", mpi_ranks=1):
     """The simulator of a calibration: ``"dem"`` (LAMMPS, its run folders under
-    ``<processed>/cache/dem``) or ``"standin"`` (the analytic stand-in)."""
+    ``<processed>/cache/dem``, with :data:`CALIBRATION_CONFIG`) or ``"standin"``
+    (the analytic stand-in)."""
     if kind == "standin":
         from .standin import StandIn
 
@@ -184,7 +191,12 @@ def simulator(kind: str = "dem", processed: PathLike = "processed", *, preset="f
         from .dem import Simulator
     except ImportError as exc:  # pragma: no cover - depends on the installation
         raise WorkError(f"the LAMMPS model is not available ({exc})") from None
-    return Simulator(preset=preset, mpi_ranks=mpi_ranks, workdir=Path(processed) / "cache" / "dem")
+    return Simulator(
+        preset=preset,
+        config=CALIBRATION_CONFIG,
+        mpi_ranks=mpi_ranks,
+        workdir=Path(processed) / "cache" / "dem",
+    )
 
 
 def calibrate(
@@ -292,6 +304,72 @@ def _calibration_drawings(cal):
     yield pc.plot_ced(cal), "calibration_ced.png"
     for m in cal["moisture"].values:
         yield pc.plot_model_vs_experiment(cal, m), f"model_vs_experiment_{float(m):g}pct.png"
+
+
+def simulate(
+    processed: PathLike = "processed",
+    *,
+    moisture: float,
+    mass: float,
+    pressure: float | None = None,
+    ced: float | None = None,
+    period: float | None = None,
+    t_stall: float | None = None,
+    out: PathLike | None = None,
+    preset: str = "fast",
+    seed: int = 1,
+    bulk_density: PathLike | None = None,
+    dump_every: int | None = None,
+    image_every: int = 0,
+    mpi_ranks: int = 1,
+):
+    """One LAMMPS run at *moisture* [%], *mass* [kg] and *pressure* [kPa], to look at.
+
+    The drive and the CED not given by hand come from ``<processed>/calibration.nc``
+    (:func:`sandcal.single.conditions` says how); the run and its bed live in
+    ``<processed>/cache/dem`` (beside the calibration's, whose beds it reuses), and
+    its files are gathered in *out* (default
+    ``<processed>/simulate/<moisture>pct_<mass>kg[_<pressure>kPa]``).
+
+    Returns
+    -------
+    sandcal.single.SingleRun
+    """
+    from .single import conditions, simulate_one
+
+    processed = Path(processed)
+    cond = conditions(
+        moisture=moisture,
+        mass=mass,
+        pressure=pressure,
+        ced=ced,
+        period=period,
+        t_stall=t_stall,
+        calibration=processed / CALIBRATION,
+        bulk_density=bulk_density,
+    )
+    log.info(
+        "simulate: period %.5g s (%s), T_stall %.5g N m (%s), CED %.5g J/m^3 (%s)",
+        cond.period,
+        cond.sources["period"],
+        cond.t_stall,
+        cond.sources["t_stall"],
+        cond.ced,
+        cond.sources["ced"],
+    )
+    if out is None:
+        p = f"_{cond.pressure:g}kPa" if cond.pressure is not None else ""
+        out = processed / "simulate" / f"{cond.moisture:g}pct_{cond.mass:g}kg{p}"
+    return simulate_one(
+        cond,
+        out,
+        preset=preset,
+        workdir=processed / "cache" / "dem",
+        seed=seed,
+        dump_every=dump_every,
+        image_every=image_every,
+        mpi_ranks=mpi_ranks,
+    )
 
 
 @dataclass

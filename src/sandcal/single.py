@@ -31,7 +31,7 @@ from pathlib import Path
 import numpy as np
 
 from .errors import InputError
-from .simulation import SimParams, SimResult
+from .seam import SimParams, SimResult
 
 log = logging.getLogger(__name__)
 

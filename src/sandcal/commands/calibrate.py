@@ -134,8 +134,13 @@ def _simulator(args, processed: Path):
         from ..dem import Simulator
     except ImportError as exc:  # pragma: no cover - depends on the installation
         raise WorkError(f"the LAMMPS model is not available ({exc})") from None
+    from ..pipeline import CALIBRATION_CONFIG  # a snapshot picture at the end of each run
+
     return Simulator(
-        preset=args.preset, mpi_ranks=args.mpi_ranks, workdir=processed / "cache" / "dem"
+        preset=args.preset,
+        config=CALIBRATION_CONFIG,
+        mpi_ranks=args.mpi_ranks,
+        workdir=processed / "cache" / "dem",
     )
 
 

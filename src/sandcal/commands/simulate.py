@@ -11,8 +11,6 @@ paddle at the end of the run (snapshot.jpg), the deck and the LAMMPS log."""
 
 from __future__ import annotations
 
-from pathlib import Path
-
 HELP = "one LAMMPS run at chosen moisture, mass and pressure (rpm, series.nc, dump, picture)"
 
 
@@ -79,58 +77,53 @@ def add_arguments(p):
     p.add_argument("--mpi-ranks", type=int, default=1, metavar="M", help="MPI ranks (default 1)")
 
 
-def _default_out(processed: Path, c) -> Path:
-    p = f"_{c.pressure:g}kPa" if c.pressure is not None else ""
-    return processed / "simulate" / f"{c.moisture:g}pct_{c.mass:g}kg{p}"
-
-
 def run(args) -> int:
+    from .. import pipeline
     from ..errors import InputError
-    from ..single import conditions, simulate_one
 
-    processed = Path(args.processed)
     if args.mpi_ranks < 1:
         raise InputError("--mpi-ranks must be at least 1", value=args.mpi_ranks)
     for flag, v in (("--dump-every", args.dump_every), ("--image-every", args.image_every)):
         if v is not None and v < 0:
             raise InputError(f"{flag} must be >= 0", value=v)
-    c = conditions(
+    done = pipeline.simulate(
+        args.processed,
         moisture=args.moisture,
         mass=args.mass,
         pressure=args.pressure,
         ced=args.ced,
         period=args.period,
         t_stall=args.t_stall,
-        calibration=processed / "calibration.nc",
-        bulk_density=args.bulk_density,
-    )
-    out = Path(args.out) if args.out else _default_out(processed, c)
-    print(
-        f"moisture {c.moisture:g} %, mass {c.mass:g} kg"
-        + (f", pressure {c.pressure:g} kPa" if c.pressure is not None else "")
-        + f", preset {args.preset}"
-    )
-    print(f"  period  {c.period:.5g} s      ({c.sources['period']})")
-    print(f"  T_stall {c.t_stall:.5g} N m    ({c.sources['t_stall']})")
-    print(f"  CED     {c.ced:.5g} J/m^3  ({c.sources['ced']})")
-    print(f"  bulk density {c.bulk_density:.5g} kg/m^3 ({c.sources['bulk_density']})")
-    done = simulate_one(
-        c,
-        out,
+        out=args.out,
         preset=args.preset,
-        workdir=processed / "cache" / "dem",
         seed=args.seed,
+        bulk_density=args.bulk_density,
         dump_every=args.dump_every,
         image_every=args.image_every,
         mpi_ranks=args.mpi_ranks,
     )
-    r = done.result
+    show(done, args.preset)
+    return 0 if done.result.ok else 1
+
+
+def show(done, preset: str = "") -> None:
+    """What a person sees after ``sandcal simulate``."""
+    c, r = done.conditions, done.result
+    print(
+        f"moisture {c.moisture:g} %, mass {c.mass:g} kg"
+        + (f", pressure {c.pressure:g} kPa" if c.pressure is not None else "")
+        + (f", preset {preset}" if preset else "")
+    )
+    print(f"  period       {c.period:.5g} s ({c.sources['period']})")
+    print(f"  T_stall      {c.t_stall:.5g} N m ({c.sources['t_stall']})")
+    print(f"  CED          {c.ced:.5g} J/m^3 ({c.sources['ced']})")
+    print(f"  bulk density {c.bulk_density:.5g} kg/m^3 ({c.sources['bulk_density']})")
     print(f"run folder: {done.files.get('run_folder')}")
     if not r.ok:
         print(f"the run failed: {r.reason}")
         if r.log_tail:
             print("last lines of the LAMMPS output:\n" + r.log_tail[-2000:])
-        return 1
+        return
     steady = "steady" if r.steady else f"NOT steady by t = {r.extra.get('t_end', 0):.2f} s"
     print(f"rpm {r.rpm:.1f} ± {r.rpm_se:.1f} ({steady})")
     print(
@@ -145,4 +138,3 @@ def run(args) -> int:
     ):
         if key in done.files:
             print(f"wrote {done.files[key]}  ({what})")
-    return 0

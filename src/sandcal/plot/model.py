@@ -17,7 +17,7 @@ def steady_window(series) -> tuple[float, float, float] | None:
     """``(t_discard, start, end)`` [s] of the window that gives the steady rpm of
     *series* (a run's ``series.nc``), or None when its rule is not recorded or
     no batch is complete."""
-    from .dem.steady import SteadyRule, batch_means
+    from ..dem.steady import SteadyRule, batch_means
 
     text = series.attrs.get("steady_rule")
     if not text:
