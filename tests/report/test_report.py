@@ -24,6 +24,7 @@ SECTION_IDS = [
     "mappings",
     "model-vs-experiment",
     "simulations",
+    "model",
     "provenance",
 ]
 

@@ -38,6 +38,9 @@ class Stages:
     sha256: dict[str, str] = field(default_factory=dict)
     #: the study's Table 4 from ``labdata/`` (a DataFrame), shown for comparison
     published_table4: object = None
+    #: per moisture, the calibrated run at the middle point with its series and
+    #: snapshot (:func:`sandcal.io.model_runs.find_model_runs`)
+    model_runs: list = field(default_factory=list)
 
 
 def sha256_file(path: str | os.PathLike, chunk: int = 1 << 20) -> str:
@@ -82,6 +85,10 @@ def read_stages(processed: str | os.PathLike, labdata: str | os.PathLike | None 
             # each stage's own reader checks the file against its schema
             setattr(stages, attr, readers[attr](path))
             stages.sha256[name] = sha256_file(path)
+    if stages.calibration is not None:
+        from .model_runs import find_model_runs
+
+        stages.model_runs = find_model_runs(stages.calibration, processed)
     if labdata is not None:
         from .labdata import FILES, read_table
 

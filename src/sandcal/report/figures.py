@@ -51,6 +51,7 @@ def make_figures(
     *,
     table4_pressure: float = TABLE4_PRESSURE,
     as_png: bool = True,
+    model_runs=None,
 ) -> dict[str, list]:
     """Draw the report's figures with the stages' plot functions.
 
@@ -60,6 +61,9 @@ def make_figures(
         The stage outputs; a stage that is ``None`` contributes nothing.
     table4_pressure : float
         Pressure of the rpm-vs-moisture figure [kPa].
+    model_runs : list, optional
+        The calibrated runs of the model section
+        (:func:`sandcal.io.model_runs.find_model_runs`): their rpm against time.
     as_png : bool
         Return each figure as PNG bytes (and close it), else the open
         :class:`matplotlib.figure.Figure`.
@@ -111,7 +115,28 @@ def make_figures(
             )
     if calibration is not None:
         out.extend(_calibration_figures(calibration))
+    out.extend(_model_figures(model_runs or []))
     return _run_jobs(out, as_png=as_png)
+
+
+def _model_figures(model_runs) -> list:
+    """Plan the rpm-vs-time figure of each calibrated run that has a time series."""
+    from ..plot.model import plot_run_rpm
+    from .sections.model import figure_key, rpm_caption
+
+    out: list = []
+    for run in model_runs:
+        if run.series is not None:
+            title = f"{fmt(run.moisture)} %, {fmt(run.mass)} kg, {fmt(run.point)} kPa"
+            _draw(
+                out,
+                figure_key(run.moisture),
+                rpm_caption(run),
+                plot_run_rpm,
+                run.series,
+                title=title,
+            )
+    return out
 
 
 def _calibration_figures(cal) -> list:

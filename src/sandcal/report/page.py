@@ -19,6 +19,7 @@ from .sections.fit import (
     targets_or_none,
     trendline_section,
 )
+from .sections.model import model_section
 from .sections.provenance import environment_versions, provenance_section
 
 
@@ -34,6 +35,7 @@ def build_report(
     table4_pressure: float = TABLE4_PRESSURE,
     baseline_points: Sequence[float] = (300.0, 400.0, 500.0, 700.0),
     published_table4=None,
+    model_runs=None,
 ) -> str:
     """Build the report page.
 
@@ -57,6 +59,10 @@ def build_report(
     published_table4 : pandas.DataFrame, optional
         The study's Table 4 (columns ``mass_from_kg``, ``mass_to_kg``,
         ``moisture_percent``, ``rpm``), shown beside sandcal's at 700 kPa.
+    model_runs : list, optional
+        Per moisture, the calibrated run shown in the model section
+        (:func:`sandcal.io.model_runs.find_model_runs`); its rpm figure comes in
+        *figures*.
 
     Returns
     -------
@@ -85,6 +91,7 @@ def build_report(
         ),
     ]
     sections.extend(calibration_sections(calibration, figures))
+    sections.append(model_section(calibration, model_runs, figures))
     sections.append(
         provenance_section(
             {
@@ -139,6 +146,7 @@ def render(stages, *, table4_pressure: float = TABLE4_PRESSURE, **kw) -> str:
         stages.trendlines,
         stages.calibration,
         table4_pressure=table4_pressure,
+        model_runs=getattr(stages, "model_runs", None),
     )
     return build_report(
         stages.experiments,
@@ -148,5 +156,6 @@ def render(stages, *, table4_pressure: float = TABLE4_PRESSURE, **kw) -> str:
         inputs=stages.sha256,
         table4_pressure=table4_pressure,
         published_table4=getattr(stages, "published_table4", None),
+        model_runs=getattr(stages, "model_runs", None),
         **kw,
     )
