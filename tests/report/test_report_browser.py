@@ -181,3 +181,18 @@ def test_full_report_of_the_bundled_campaign_renders_every_figure(bundled_proces
         tmp_path,
     )
     assert res.returncode == 0 and shot.read_bytes()[:4] == b"\x89PNG"
+
+
+def test_model_snapshot_and_rpm_figures_render(tmp_path):
+    from _model_runs_data import make_processed
+    from sandcal import pipeline
+
+    processed = make_processed(tmp_path)
+    page = pipeline.report(processed, labdata=None).path.read_text()
+    images, dom = probe_images(page, tmp_path)
+    snaps = [i for i in images if "the bed and the paddle" in i["alt"]]
+    rpms = [i for i in images if "shaft speed against time" in i["alt"]]
+    assert len(snaps) == 3 and len(rpms) == 3
+    for img in snaps + rpms:
+        assert img["complete"] and img["w"] > 100 and img["h"] > 50, img
+    assert 'id="model"' in dom
