@@ -232,3 +232,50 @@ def test_saved_deck_reruns_by_hand_to_the_same_series(tmp_path, beds):
     _, theirs = read_ave_time(by_hand / "series.dat")
     assert names[:3] == ["TimeStep", "rpm", "T_motor"]
     np.testing.assert_array_equal(ours, theirs)
+
+
+def _dump_frames(folder: Path) -> dict[int, np.ndarray]:
+    """step -> rows (id, type, radius, x, y, z, ...) of the sand dumps, sorted by id."""
+    frames = {}
+    for f in (folder / "dump").glob("sand.*.lammpstrj"):
+        a = np.loadtxt(f, skiprows=9, ndmin=2)
+        frames[int(f.name.split(".")[1])] = a[np.argsort(a[:, 0])]
+    return frames
+
+
+@pytest.mark.slow
+def test_frozen_deep_bed_stays_put_and_leaves_a_free_paddle_unchanged(tmp_path, beds):
+    # 3 kg of 20 mm spheres: about one layer, below the paddle (30 mm), which turns
+    # freely; freezing the sand below clearance - 15 mm = 15 mm (that layer) must not
+    # change its speed at all, and the frozen spheres must not move
+    common = {"steady": {"t_max": 0.3, "t_discard": 100.0}}
+    full = smoke(tmp_path / "full", beds, numerics={"dump_every": 1000}, **common)
+    frozen = smoke(
+        tmp_path / "frozen", beds, numerics={"dump_every": 1000, "freeze_depth": 0.015}, **common
+    )
+    p = SimParams(mass=3.0, ced=0.0, period=0.2, t_stall=2.0)
+    a, b = full(p), frozen(p)
+    assert a.ok and b.ok, (a.reason, b.reason)
+    z_freeze = frozen.freeze_level()
+    assert z_freeze == pytest.approx(frozen.cfg["impeller"]["clearance"] - 0.015)
+    run_in = (Path(b.workdir) / "run.in").read_text()
+    assert "neigh_modify    exclude group frozen frozen" in run_in
+    assert "fix             integrate mobile nve/sphere" in run_in
+    # the paddle never touches this bed: the same speed to the last digit
+    sa, sb = (xr.open_dataset(Path(r.workdir) / "series.nc") for r in (a, b))
+    np.testing.assert_allclose(sb["rpm"].values, sa["rpm"].values, rtol=1e-9)
+    # frozen spheres have not moved
+    frames = _dump_frames(Path(b.workdir))
+    first, last = frames[min(frames)], frames[max(frames)]
+    deep = first[:, 5] < z_freeze
+    assert deep.sum() > 100
+    np.testing.assert_array_equal(last[deep, 3:6], first[deep, 3:6])
+    assert np.all(last[deep, 6:9] == 0.0)
+    # LAMMPS computes fewer pairs
+    n_full = re.findall(
+        r"^Total # of neighbors = (\d+)", (Path(a.workdir) / "log.lammps").read_text(), re.M
+    )
+    n_frz = re.findall(
+        r"^Total # of neighbors = (\d+)", (Path(b.workdir) / "log.lammps").read_text(), re.M
+    )
+    assert int(n_frz[-1]) < int(n_full[-1])

@@ -179,6 +179,26 @@ def impeller_include(spheres: np.ndarray) -> str:
     return "\n".join(lines) + "\n"
 
 
+def freeze_block(z_freeze: float | None) -> str:
+    """Group ``mobile``: the sand that is integrated; below *z_freeze* [m] the sand is frozen.
+
+    Frozen spheres keep their place, are not integrated and have no contacts
+    with each other (``neigh_modify exclude group``); mobile sand and the
+    impeller still touch them. ``None``: nothing is frozen.
+    """
+    if z_freeze is None:
+        return "group           mobile union sand   # nothing frozen (numerics.freeze_depth = 0)"
+    return (
+        "# ---- a lighter bed: sand deep below the paddle does not move -------------\n"
+        f"region          deep block INF INF INF INF INF {_fmt(z_freeze)} units box\n"
+        "group           deep region deep\n"
+        "group           frozen intersect deep sand\n"
+        "group           mobile subtract sand frozen\n"
+        "velocity        frozen set 0.0 0.0 0.0\n"
+        "neigh_modify    exclude group frozen frozen"
+    )
+
+
 def dumps_block(every: int) -> str:
     """Particle and impeller dumps (LAMMPS text dumps, read by OVITO and ParaView)."""
     if every <= 0:

@@ -303,6 +303,13 @@ class Simulator:
             "contact_file": "contact.in",
         }
 
+    def freeze_level(self) -> float | None:
+        """Height [m] below which sand centres are frozen, or None (``numerics.freeze_depth = 0``)."""
+        depth = self.cfg["numerics"]["freeze_depth"]
+        if depth <= 0:
+            return None
+        return max(0.0, self.cfg["impeller"]["clearance"] - depth)
+
     def rule(self, params: SimParams) -> SteadyRule:
         """The steady-state rule with batches rounded to whole samples, as in the deck."""
         dt, _ = cf.timestep(self.cfg, params.dt_scale)
@@ -337,7 +344,8 @@ class Simulator:
         values["bed_file"] = str(bed.resolve())
         self._write_contact(rundir)
         dumps = deck.dumps_block(int(c["numerics"]["dump_every"]))
-        text = deck.render("run.in", header=deck.header(values), dumps=dumps)
+        freeze = deck.freeze_block(self.freeze_level())
+        text = deck.render("run.in", header=deck.header(values), dumps=dumps, freeze=freeze)
         write_text_atomic(rundir / "run.in", text)
         for stale in ("series.dat", "log.lammps", "series.nc"):
             with contextlib.suppress(FileNotFoundError):
