@@ -304,7 +304,8 @@ class Simulator:
         }
 
     def freeze_level(self) -> float | None:
-        """Height [m] below which sand centres are frozen, or None (``numerics.freeze_depth = 0``)."""
+        """Height [m] below which sand centres are frozen; None when
+        ``numerics.freeze_depth = 0``."""
         depth = self.cfg["numerics"]["freeze_depth"]
         if depth <= 0:
             return None
