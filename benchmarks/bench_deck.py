@@ -95,7 +95,8 @@ def main() -> int:
     base = best[variants[0]]["loop_s"] if variants[0] in best else float("nan")
     print(f"\n{args.preset}, {args.mass:g} kg, {args.t_run:g} s simulated, best of {args.repeat}:")
     print(
-        "variant                  loop [s]  ratio  Pair%  Neigh%  Modify%  builds  steps/build  atom-steps/s"
+        "variant                  loop [s]  ratio  Pair%  Neigh%  Modify%  builds  "
+        "steps/build  atom-steps/s"
     )
     for v in variants:
         if v not in best:
