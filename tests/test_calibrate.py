@@ -6,8 +6,8 @@ import math
 import numpy as np
 import pytest
 
-from sandcal.calibrate import REPORT_SELECTION, Settings, calibrate, period_for, plan
-from sandcal.runcache import RunCache, run_key
+from sandcal.calibrate import STUDY_SELECTION, Settings, calibrate, period_for, plan
+from sandcal.calibrate.runner import RunCache, run_key
 from sandcal.seam import SimParams, SimResult
 from sandcal.standin import DEFAULT_TRUTH, StandIn, make_targets
 
@@ -70,7 +70,7 @@ def test_run_budget_and_selection(result):
     assert result.sizes["sim"] == result.attrs["n_simulations_used"]
     # the report's 36 points
     assert result.attrs["n_points"] == 36
-    for m, masses in REPORT_SELECTION.items():
+    for m, masses in STUDY_SELECTION.items():
         ok = np.isfinite(result.difference.sel(moisture=m)).any("point")
         assert sorted(result.mass.values[ok.values]) == list(masses)
 

@@ -51,7 +51,7 @@ def test_calibrate_writes_outputs_and_reruns_from_cache(fake_fit, capsys):
     argv = ["calibrate", "--processed", str(fake_fit), "--simulator", "standin"]
     assert main(argv) == 0
     out = capsys.readouterr().out
-    assert "DEM runs:" in out and "report period" in out and "RMS" in out
+    assert "DEM runs:" in out and "study period" in out and "RMS" in out
     ds = xr.open_dataset(fake_fit / "calibration.nc")
     assert ds.attrs["product"] == "sandcal calibration"
     n_new = ds.attrs["n_simulations_new"]

@@ -14,15 +14,6 @@ from .commands import COMMANDS
 from .errors import SandcalError
 
 
-def _load(name):
-    try:
-        return importlib.import_module(f"sandcal.commands.{name}")
-    except ModuleNotFoundError as exc:  # a command not built yet
-        if exc.name == f"sandcal.commands.{name}":
-            return None
-        raise
-
-
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="sandcal",
@@ -32,9 +23,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("-v", "--verbose", action="store_true", help="log debug messages")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name in COMMANDS:
-        mod = _load(name)
-        if mod is None:
-            continue
+        mod = importlib.import_module(f"sandcal.commands.{name}")
         p = sub.add_parser(name, help=mod.HELP, description=mod.__doc__)
         mod.add_arguments(p)
         p.set_defaults(_run=mod.run)

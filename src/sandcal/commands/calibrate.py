@@ -54,13 +54,13 @@ def add_arguments(p):
         "--moistures",
         default=None,
         metavar="M1,M2,...",
-        help="moistures [%%] to calibrate (default: the report's 0,2,4)",
+        help="moistures [%%] to calibrate (default: the study's 0,2,4)",
     )
     p.add_argument(
         "--masses",
         default=None,
         metavar="K1,K2,...",
-        help="masses [kg] used at every moisture (default: the report's "
+        help="masses [kg] used at every moisture (default: the study's "
         "0/10/12.5/15 kg at 0 %% and 0/7.5/10/12.5 kg at 2 and 4 %%); 'contact': "
         "at each moisture the masses measured in the contact regime at a point",
     )
@@ -121,6 +121,13 @@ def add_arguments(p):
         help="print the planned simulations and their estimated cost, run nothing",
     )
     p.add_argument("--no-figures", action="store_true", help="do not draw the figures")
+    p.add_argument(
+        "--labdata",
+        default="labdata",
+        metavar="DIR",
+        help="the study's published tables, shown beside the result "
+        "(default labdata/, skipped if absent)",
+    )
 
 
 def _simulator(args, processed: Path):
@@ -128,12 +135,8 @@ def _simulator(args, processed: Path):
         from ..standin import StandIn
 
         return StandIn()
-    from ..errors import WorkError
+    from ..dem import Simulator
 
-    try:
-        from ..dem import Simulator
-    except ImportError as exc:  # pragma: no cover - depends on the installation
-        raise WorkError(f"the LAMMPS model is not available ({exc})") from None
     from ..pipeline import CALIBRATION_CONFIG  # a snapshot picture at the end of each run
 
     return Simulator(
@@ -164,69 +167,21 @@ def _figures(ds, figdir: Path) -> list[Path]:
     return out
 
 
-def summary_text(ds) -> str:
-    """What a person sees at the end of a calibration."""
-    import json
+def _study(folder):
+    from ..io.labdata import FILES, read_study
 
-    from ..calibrate import REPORT
-
-    def pm(v, e, fmt):
-        return f"{v:{fmt}} ± {e:<{fmt}}"
-
-    def rep(v, fmt):
-        return "-" if v is None else f"{v:{fmt}}"
-
-    lines = [f"{'point [kPa]':>12} {'period [s]':>18} {'T_stall [N m]':>18} {'report period':>14}"]
-    for p in ds["point"].values:
-        s = ds.sel(point=p)
-        lines.append(
-            f"{p:12g} {pm(float(s.period), float(s.period_se), '.4f'):>18}"
-            f" {pm(float(s.t_stall), float(s.t_stall_se), '.3f'):>18}"
-            f" {rep(REPORT['period'].get(float(p)), '.2f'):>14}"
-        )
-    lines.append(f"{'moisture [%]':>12} {'CED [J/m^3]':>18} {'report CED':>14}")
-    for m in ds["moisture"].values:
-        s = ds.sel(moisture=m)
-        lines.append(
-            f"{m:12g} {pm(float(s.ced), float(s.ced_se), '.0f'):>18}"
-            f" {rep(REPORT['ced'].get(float(m)), '.0f'):>14}"
-        )
-    best = json.loads(ds.attrs.get("best_mapping", "{}"))
-    if best:
-        lines.append(
-            "best mappings by AIC: " + ", ".join(f"{k}: {v}" for k, v in best.items() if v)
-        )
-    a = ds.attrs
-    lines.append(
-        f"model - experiment over {a['n_points']} points: RMS {a['rms_difference']:.1f} rpm, "
-        f"max {a['max_abs_difference']:.1f} rpm "
-        f"(report: RMS {REPORT['rms']} rpm, max {REPORT['max']:g} rpm)"
-    )
-    lines.append(
-        f"DEM runs: {a['n_simulations_new']} new, {a['n_simulations_cached']} from the cache, "
-        f"{a['n_simulations_used']} used; noise {a['dem_noise_rpm']:.1f} rpm, tolerance "
-        f"{a['tolerance_rpm']:.1f} rpm; simulation wall time {a['simulation_wall_s']:.1f} s"
-    )
-    bound = json.loads(a.get("at_search_bound", "[]"))
-    if bound:
-        lines.append("at the search bound (no standard error): " + ", ".join(bound))
-    failed = json.loads(a.get("failed_runs", "[]"))
-    for f in failed:
-        prm = f["params"]
-        lines.append(
-            f"failed run: mass {prm['mass']:g} kg, CED {prm['ced']:g}, period {prm['period']:g} s, "
-            f"T_stall {prm['t_stall']:g} N m, dt_scale {prm['dt_scale']:g}: {f['reason']}"
-            + (" (retried with dt_scale 0.5)" if f["retried"] else "")
-        )
-    return "\n".join(lines)
+    folder = Path(folder)
+    if not all((folder / FILES[k]).is_file() for k in ("period", "ced", "rpm300_500")):
+        return None
+    return read_study(folder)
 
 
 def run(args) -> int:
-    from ..calibrate import Settings, calibrate, plan
+    from ..calibrate import RunCache, Settings, calibrate, plan, plan_table, summary
     from ..errors import InputError
+    from ..fit import calibration_targets
     from ..io.calibration import write_calibration, write_model_vs_experiment
     from ..io.trendlines import open_trendlines
-    from ..runcache import RunCache
 
     processed = Path(args.processed)
     points = _floats(args.points, "--points")
@@ -240,8 +195,6 @@ def run(args) -> int:
     trend = open_trendlines(
         Path(args.trendlines) if args.trendlines else processed / "trendlines.nc"
     )
-    from ..fit import calibration_targets
-
     targets = calibration_targets(trend, points)
     sim = _simulator(args, processed)
     guess = args.t_stall_guess or getattr(sim, "t_stall_guess", None) or 5.0
@@ -259,26 +212,7 @@ def run(args) -> int:
         settings=settings,
     )
     if args.dry_run:
-        rows = plan(targets, sim, **common)
-        print(
-            f"{'phase':<22} {'moist %':>7} {'mass kg':>7} {'point':>6} {'period s':>9} "
-            f"{'T_stall':>8} {'cost s':>8}  status"
-        )
-        for r in rows:
-            prm = r["params"]
-            status = "cached" if r["cached"] else ("planned" if r["exact"] else "estimate")
-            print(
-                f"{r['phase']:<22} {r['moisture']:7g} {r['mass']:7g} {r['point']:6g} "
-                f"{prm.period:9.4f} {prm.t_stall:8.3f} {r['cost_s']:8.1f}  {status}"
-            )
-        todo = [r for r in rows if not r["cached"]]
-        total = sum(r["cost_s"] for r in todo)
-        print(
-            f"{len(rows)} target simulations ({len(rows) - len(todo)} cached), plus a seed "
-            f"replicate and a few refinements; estimated cost {total:.0f} s "
-            f"({total / 3600:.2f} h) at {args.workers} worker(s): "
-            f"{total / max(args.workers, 1) / 3600:.2f} h wall"
-        )
+        print(plan_table(plan(targets, sim, **common), args.workers))
         return 0
     client = None
     if args.scheduler:
@@ -286,7 +220,9 @@ def run(args) -> int:
 
         client = Client(args.scheduler)
     try:
-        ds = calibrate(targets, sim, workers=args.workers, client=client, **common)
+        ds = calibrate(
+            targets, sim, workers=args.workers, client=client, study=_study(args.labdata), **common
+        )
     finally:
         if client is not None:
             client.close()
@@ -297,7 +233,7 @@ def run(args) -> int:
     )
     nc = write_calibration(ds, processed / "calibration.nc")
     csv = write_model_vs_experiment(ds, processed / "model_vs_experiment.csv")
-    print(summary_text(ds))
+    print(summary(ds))
     print(f"wrote {nc} and {csv}")
     if not args.no_figures:
         figs = _figures(ds, processed / "figures")

@@ -1,7 +1,8 @@
-"""Read the report's published tables from ``labdata/`` (CSV, ``#`` comment lines)."""
+"""Read the study's published tables from ``labdata/`` (CSV, ``#`` comment lines)."""
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -104,3 +105,44 @@ def _data_lines(path: Path) -> list[int]:
         if text.strip() and not text.lstrip().startswith("#")
     ]
     return nums[1:]
+
+
+@dataclass(frozen=True)
+class Study:
+    """The study's own calibration, for comparison with sandcal's.
+
+    Attributes
+    ----------
+    period : dict
+        Pressure [kPa] -> period of rotation [s] it used (Table 8 as Table 5 and
+        chapter 6 give it: 0.20 s at 300 kPa).
+    ced : dict
+        Moisture [percent] -> cohesion energy density [J/m^3] (Table 8).
+    rms_difference, max_abs_difference : float
+        RMS (to 0.1 rpm) and largest absolute difference [1/min] of its model
+        against its experiment over the rows of Tables 5-7.
+    """
+
+    period: dict[float, float]
+    ced: dict[float, float]
+    rms_difference: float
+    max_abs_difference: float
+
+
+def read_study(folder="labdata") -> Study:
+    """The study's calibration from ``labdata/`` (Tables 8 and 5-7)."""
+    folder = Path(folder)
+    period = read_table(folder / FILES["period"])
+    ced = read_table(folder / FILES["ced"])
+    diff = read_table(folder / FILES["rpm300_500"])["difference_rpm"].astype(float)
+    return Study(
+        period={
+            float(p): float(t)
+            for p, t in zip(period.pressure_kPa, period.period_of_rotation_text, strict=True)
+        },
+        ced={
+            float(m): float(e) for m, e in zip(ced.moisture_percent, ced.ced_J_per_m3, strict=True)
+        },
+        rms_difference=round(math.sqrt(float((diff**2).mean())), 1),
+        max_abs_difference=float(diff.abs().max()),
+    )

@@ -1,0 +1,330 @@
+"""Running simulations: the run parameters, the run records, execution inline,
+in a thread pool or on Dask, and the persistent run cache.
+
+A run is keyed by the SHA-256 of its inputs: every field of
+:class:`~sandcal.simulation.SimParams` plus the simulator's ``identity()``
+(preset, geometry, engine version...). Each result is written atomically to
+``<root>/<key>.json`` as soon as the run finishes, so a calibration that is
+interrupted, re-run or extended repeats no finished run.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+import os
+import time
+from concurrent.futures import FIRST_COMPLETED, ThreadPoolExecutor, wait
+from dataclasses import dataclass, field, replace
+from datetime import UTC, datetime
+from pathlib import Path
+
+from ..io.atomic import write_text_atomic
+from ..io.checksum import sha256_json
+from ..seam import SimParams, SimResult
+
+log = logging.getLogger(__name__)
+
+CACHE_FORMAT = 1
+
+
+def run_key(params: SimParams, identity: dict) -> str:
+    """SHA-256 hex digest of a run's inputs (params and simulator identity)."""
+    return sha256_json({"params": params.as_dict(), "identity": identity, "format": CACHE_FORMAT})
+
+
+def _clean(obj):
+    """JSON-safe copy: NaN/inf become None."""
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None
+    if isinstance(obj, dict):
+        return {k: _clean(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [_clean(v) for v in obj]
+    return obj
+
+
+def _result_from(d: dict) -> SimResult:
+    fields = SimResult.__dataclass_fields__
+    kw = {}
+    for k, v in d.items():
+        if k not in fields:
+            continue
+        if v is None and fields[k].type in ("float", float):
+            v = float("nan")
+        kw[k] = v
+    return SimResult(**kw)
+
+
+class RunCache:
+    """Directory of cached simulation results.
+
+    Parameters
+    ----------
+    root : path-like or None
+        Folder of the JSON files (``processed/cache/runs``); ``None`` keeps the
+        cache in memory only.
+    """
+
+    def __init__(self, root: str | os.PathLike | None):
+        self.root = Path(root) if root is not None else None
+        self._mem: dict[str, SimResult] = {}
+
+    def path(self, key: str) -> Path:
+        return self.root / f"{key}.json"
+
+    def get(self, key: str) -> SimResult | None:
+        """The cached result for *key*, or None."""
+        if key in self._mem:
+            return self._mem[key]
+        if self.root is None:
+            return None
+        path = self.path(key)
+        try:
+            d = json.loads(path.read_text())
+            res = _result_from(d["result"])
+        except FileNotFoundError:
+            return None
+        except (ValueError, KeyError, TypeError) as exc:  # a torn or foreign file
+            log.warning("ignoring unreadable cache entry %s (%s)", path, exc)
+            return None
+        self._mem[key] = res
+        return res
+
+    def put(self, key: str, params: SimParams, identity: dict, result: SimResult) -> None:
+        """Store *result* under *key* (atomically, when on disk)."""
+        self._mem[key] = result
+        if self.root is None:
+            return
+        entry = {
+            "key": key,
+            "format": CACHE_FORMAT,
+            "created": datetime.now(UTC).isoformat(timespec="seconds"),
+            "params": params.as_dict(),
+            "identity": identity,
+            "result": result.as_dict(),
+        }
+        self.root.mkdir(parents=True, exist_ok=True)
+        write_text_atomic(self.path(key), json.dumps(_clean(entry), indent=1, default=str))
+
+    def __contains__(self, key: str) -> bool:
+        return self.get(key) is not None
+
+    def __len__(self) -> int:
+        if self.root is None or not self.root.exists():
+            return len(self._mem)
+        return sum(1 for _ in self.root.glob("*.json"))
+
+
+def _round(x: float, sig: int = 6) -> float:
+    if x == 0 or not math.isfinite(x):
+        return float(x)
+    return float(f"{x:.{sig}g}")
+
+
+def make_params(mass, ced, period, t_stall, seed=1, dt_scale=1.0, bulk_density=0.0) -> SimParams:
+    """SimParams with the drive rounded to 6 significant digits (stable cache keys).
+
+    An empty drum has no bed: its CED and bulk density are 0, so the no-sand
+    runs are shared by all moisture contents."""
+    return SimParams(
+        mass=float(mass),
+        ced=_round(float(ced)) if mass > 0 else 0.0,
+        period=_round(float(period)),
+        t_stall=_round(float(t_stall)),
+        seed=int(seed),
+        dt_scale=float(dt_scale),
+        bulk_density=_round(float(bulk_density)) if mass > 0 else 0.0,
+    )
+
+
+@dataclass
+class Record:
+    key: str
+    params: SimParams
+    result: SimResult
+    cached: bool
+    stage: str
+    tags: set = field(default_factory=set)  # {(moisture, mass, point)}
+    retry_of: str = ""
+    replicate_of: str = ""
+
+    @property
+    def ok(self) -> bool:
+        return self.result.status == "ok" and math.isfinite(self.result.rpm)
+
+
+class Runner:
+    """Runs simulations through the cache, inline, in a thread pool or on Dask."""
+
+    def __init__(self, sim, cache: RunCache, *, workers=1, client=None, max_runs=80):
+        self.sim = sim
+        self.identity = sim.identity()
+        self.cache = cache
+        self.workers = max(1, int(workers))
+        self.client = client
+        self.max_runs = max_runs
+        self.records: dict[str, Record] = {}
+        self.n_new = 0
+        self.wall_s = 0.0
+
+    def key(self, params: SimParams) -> str:
+        return run_key(params, self.identity)
+
+    def _call(self, params: SimParams) -> SimResult:
+        return _safe_call(self.sim, params)
+
+    def budget_left(self) -> int:
+        return self.max_runs - self.n_new
+
+    def run(self, requests: list[tuple[SimParams, set, str]], desc="simulations") -> list[Record]:
+        """Run (or fetch from the cache) every request; return their records.
+
+        A failed run is retried once with half the time step.
+        """
+        from ..progress import progress
+
+        out, todo = [], []
+        seen = {}
+        for params, tags, stage in requests:
+            key = self.key(params)
+            if key in seen:
+                seen[key].tags |= tags
+                continue
+            rec = self.records.get(key)
+            if rec is None:
+                res = self.cache.get(key)
+                if res is not None:
+                    rec = Record(key, params, res, True, stage, set(tags))
+                    self.records[key] = rec
+            if rec is not None:
+                rec.tags |= tags
+                seen[key] = rec
+                out.append(rec)
+                if not rec.ok:
+                    out.extend(self._cached_retry(rec, todo))
+                continue
+            rec = Record(key, params, SimResult("pending"), False, stage, set(tags))
+            seen[key] = rec
+            todo.append(rec)
+        if not todo:
+            return out
+        n_allowed = max(0, self.budget_left())
+        if len(todo) > n_allowed:
+            log.warning(
+                "run budget reached: %d of %d planned runs skipped",
+                len(todo) - n_allowed,
+                len(todo),
+            )
+            todo = todo[:n_allowed]
+        bar = progress(total=len(todo), desc=desc, unit="run")
+        t0 = time.perf_counter()
+        try:
+            for rec in self._execute(todo, bar):
+                out.append(rec)
+        finally:
+            bar.close()
+            self.wall_s += time.perf_counter() - t0
+        return out
+
+    def _cached_retry(self, rec: Record, todo: list) -> list[Record]:
+        if rec.params.dt_scale <= 0.5 or rec.retry_of:
+            return []
+        params = replace(rec.params, dt_scale=rec.params.dt_scale * 0.5)
+        key = self.key(params)
+        if key in self.records:
+            self.records[key].tags |= rec.tags
+            return [self.records[key]]
+        res = self.cache.get(key)
+        new = Record(
+            key,
+            params,
+            res if res else SimResult("pending"),
+            res is not None,
+            rec.stage,
+            set(rec.tags),
+            retry_of=rec.key,
+        )
+        if res is None:
+            todo.append(new)
+            return []
+        self.records[key] = new
+        return [new]
+
+    def _finish(self, rec: Record, res: SimResult, bar) -> Record | None:
+        rec.result = res
+        self.cache.put(rec.key, rec.params, self.identity, res)
+        self.records[rec.key] = rec
+        self.n_new += 1
+        bar.update(1)
+        if not rec.ok:
+            log.warning("run failed (%s): %s", res.reason or res.status, rec.params)
+            if rec.params.dt_scale > 0.5 and not rec.retry_of:
+                params = replace(rec.params, dt_scale=rec.params.dt_scale * 0.5)
+                retry = Record(
+                    self.key(params),
+                    params,
+                    SimResult("pending"),
+                    False,
+                    rec.stage,
+                    set(rec.tags),
+                    retry_of=rec.key,
+                )
+                bar.total += 1
+                bar.refresh()
+                return retry
+        return None
+
+    def _execute(self, todo: list[Record], bar):
+        if self.client is None and self.workers == 1:
+            queue = list(todo)
+            while queue:
+                rec = queue.pop(0)
+                if rec.key in self.records and rec.result.status != "pending":
+                    yield rec
+                    continue
+                res = self._call(rec.params)
+                retry = self._finish(rec, res, bar)
+                yield rec
+                if retry is not None:
+                    queue.insert(0, retry)
+            return
+        if self.client is not None:
+            pool = self.client.get_executor(pure=False)
+            own = False
+        else:
+            pool = ThreadPoolExecutor(max_workers=self.workers)
+            own = True
+        pending = {}
+        try:
+            for rec in todo:
+                pending[pool.submit(_safe_call, self.sim, rec.params)] = rec
+            while pending:
+                done, _ = wait(list(pending), return_when=FIRST_COMPLETED)
+                for fut in done:
+                    rec = pending.pop(fut)
+                    retry = self._finish(rec, fut.result(), bar)
+                    yield rec
+                    if retry is not None:
+                        pending[pool.submit(_safe_call, self.sim, retry.params)] = retry
+        except BaseException:
+            for fut in pending:
+                fut.cancel()
+            raise
+        finally:
+            if own:
+                pool.shutdown(wait=not pending, cancel_futures=True)
+
+
+def _safe_call(sim, params: SimParams) -> SimResult:
+    """Call the simulator; an exception becomes a failed result (Ctrl-C passes)."""
+    try:
+        res = sim(params)
+    except Exception as exc:  # noqa: BLE001 - any simulator error is a failed run
+        return SimResult("failed", reason=f"{type(exc).__name__}: {exc}")
+    if not isinstance(res, SimResult):
+        return SimResult("failed", reason=f"simulator returned {type(res).__name__}")
+    if res.status == "ok" and not math.isfinite(res.rpm):
+        res = replace(res, status="failed", reason=res.reason or "non-finite rpm")
+    return res

@@ -1,0 +1,343 @@
+"""The search: solving the three stages on the surrogate, and the loop of
+phases that decides which simulations to run.
+
+Stages 1 and 2 are solved jointly (the drive period is eliminated analytically
+for every trial stall torque), stage 3 per moisture. A point is simulated
+again only when the surrogate says the parameters moved it by more than the
+DEM noise tolerance.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from ..seam import SimParams
+from .runner import Record, Runner, make_params
+from .settings import Settings, omega
+from .surrogate import Surrogate
+from .targets import Problem
+
+log = logging.getLogger(__name__)
+
+
+def period_for(base_rpm: float, t_stall: float, c: float) -> float:
+    """Drive period [s] that gives the no-sand speed *base_rpm* [1/min].
+
+    From ``w_b = w0 / (1 + c w0 / T_stall)``: ``period = 2 pi (1/w_b - c/T_stall)``.
+    """
+    wb = omega(base_rpm)
+    return 2 * math.pi * (1.0 / wb - c / t_stall)
+
+
+def _minimize_1d(f, lo, hi, n_scan=48):
+    """Minimize *f* on [lo, hi]: scan the (cheap, surrogate) objective, then Brent."""
+    from scipy.optimize import minimize_scalar
+
+    xs = np.linspace(lo, hi, n_scan)
+    fs = np.array([f(x) for x in xs])
+    i = int(np.argmin(fs))
+    a, b = xs[max(i - 1, 0)], xs[min(i + 1, n_scan - 1)]
+    if b - a <= 0:
+        return float(xs[i])
+    res = minimize_scalar(f, bounds=(a, b), method="bounded", options={"xatol": 1e-10 * (hi - lo)})
+    return float(res.x) if res.fun <= fs[i] else float(xs[i])
+
+
+@dataclass
+class Theta:
+    t_stall: dict
+    period: dict
+    ced: dict
+
+    def params(self, tgt_moisture, mass, point, seed, bulk_density=0.0):
+        return make_params(
+            mass,
+            self.ced.get(tgt_moisture, 0.0),
+            self.period[point],
+            self.t_stall[point],
+            seed,
+            bulk_density=bulk_density,
+        )
+
+
+def solve(
+    problem: Problem,
+    S: Surrogate | None,
+    y: dict,
+    ybase: dict,
+    sig: dict,
+    settings: Settings,
+    theta0: Theta | None,
+    wet_open: set,
+    local: bool = False,
+) -> Theta:
+    """Solve stages 1+2 (jointly) and 3 on the surrogate.
+
+    *y* maps ``(moisture, mass, point)`` to target rpm, *ybase* point to the
+    reference no-sand rpm, *sig* ``(moisture, mass, point)`` to the total
+    standard error used as weight.
+    """
+    pts = problem.points
+    if S is None or S.n == 0:
+        t = {p: settings.t_stall_guess for p in pts}
+        per = {p: period_for(ybase[p], t[p], S.c(p) if S else 0.0) for p in pts}
+        return Theta(t, per, {m: 0.0 for m in problem.moistures})
+    t_stall, period = {}, {}
+    dry = [k for k in y if k[0] == 0.0 and k[1] > 0]
+    for p in pts:
+        c = S.c(p)
+        keys = [k for k in dry if k[2] == p]
+        lo = max(c * omega(ybase[p]) * 1.02, 1e-6)
+        tmax = max(S.torque0(0.0, k[1], 0.0) for k in keys) if keys else settings.t_stall_guess
+        hi = max(lo * 10, 20.0 * tmax, 4 * settings.t_stall_guess)
+
+        def obj(x, p=p, c=c, keys=keys):
+            t = math.exp(x)
+            per = period_for(ybase[p], t, c)
+            return sum(((S.rpm(0.0, k[1], 0.0, per, t, p) - y[k]) / sig[k]) ** 2 for k in keys)
+
+        if local and theta0 is not None:
+            x0 = math.log(theta0.t_stall[p])
+            x = _minimize_1d(obj, max(x0 - 0.15, math.log(lo)), x0 + 0.15, n_scan=7)
+        elif keys:
+            x = _minimize_1d(obj, math.log(lo), math.log(hi))
+        else:
+            x = math.log(settings.t_stall_guess)
+        t_stall[p] = math.exp(x)
+        period[p] = period_for(ybase[p], t_stall[p], c)
+    ced = {0.0: 0.0}
+    xmax = math.log1p(settings.ced_max / 100.0)
+    for mo in problem.moistures:
+        if mo == 0.0:
+            continue
+        keys = [k for k in y if k[0] == mo and k[1] > 0]
+        if not keys:
+            ced[mo] = 0.0
+            continue
+
+        def obj(x, mo=mo, keys=keys):
+            e = 100.0 * math.expm1(x)
+            return sum(
+                ((S.rpm(mo, k[1], e, period[k[2]], t_stall[k[2]], k[2]) - y[k]) / sig[k]) ** 2
+                for k in keys
+            )
+
+        if local and theta0 is not None:
+            x0 = math.log1p(theta0.ced[mo] / 100.0)
+            x = _minimize_1d(obj, max(x0 - 0.3, 0.0), min(x0 + 0.3, xmax), n_scan=7)
+        else:
+            x = _minimize_1d(obj, 0.0, xmax)
+        ced[mo] = 100.0 * math.expm1(x)
+    return Theta(t_stall, period, ced)
+
+
+def friction(records: list[Record], problem: Problem) -> dict:
+    """Bearing friction ``c`` [N m s]: per point from the latest no-sand run
+    there (``c = T_stall (1/w - 1/w0)``), globally from the runs' friction torque."""
+    vals = []
+    per_point = {}
+    for r in records:
+        if not r.ok:
+            continue
+        w = omega(r.result.rpm)
+        if w > 1e-3 and math.isfinite(r.result.friction_torque):
+            vals.append(r.result.friction_torque / w)
+        if r.params.mass == 0 and w > 1e-3:
+            w0 = 2 * math.pi / r.params.period
+            c = r.params.t_stall * (1 / w - 1 / w0)
+            for tag in r.tags:
+                per_point[tag[2]] = max(c, 0.0)
+    out = dict(per_point)
+    if vals:
+        out[None] = float(np.median(vals))
+    elif per_point:
+        out[None] = float(np.median(list(per_point.values())))
+    return out
+
+
+def dem_noise(records: list[Record], settings: Settings) -> float:
+    """DEM noise of one run's rpm [1/min]: the larger of the runs' own standard
+    errors and the seed-replicate scatter."""
+    se = [
+        r.result.rpm_se
+        for r in records
+        if r.ok and r.params.mass > 0 and r.result.rpm > 0 and math.isfinite(r.result.rpm_se)
+    ]
+    reps = []
+    by_key = {r.key: r for r in records}
+    for r in records:
+        if r.replicate_of and r.ok and r.replicate_of in by_key and by_key[r.replicate_of].ok:
+            reps.append((r.result.rpm - by_key[r.replicate_of].result.rpm) ** 2 / 2)
+    s = float(np.median(se)) if se else 0.0
+    if reps:
+        s = max(s, math.sqrt(float(np.mean(reps))))
+    return max(s, settings.min_noise_rpm)
+
+
+@dataclass
+class State:
+    problem: Problem
+    settings: Settings
+    runner: Runner
+    active: set = field(default_factory=set)  # target keys (moisture, mass, point)
+    wet_open: set = field(default_factory=set)
+    theta: Theta | None = None
+    S: Surrogate | None = None
+    sigma: float = 0.0
+    rounds: int = 0
+
+    def records(self):
+        """All runs in a canonical order (by cache key), so the surrogate and the
+        solve do not depend on the order in which parallel runs finished; a rerun
+        from the cache then retraces the same path and repeats nothing."""
+        return [self.runner.records[k] for k in sorted(self.runner.records)]
+
+    def refresh(self):
+        recs = self.records()
+        fr = friction(recs, self.problem)
+        self.S = Surrogate(recs, fr, self.settings.t_stall_guess) if recs else None
+        self.sigma = dem_noise(recs, self.settings)
+        y, ybase, sig = self.weights()
+        self.theta = solve(
+            self.problem, self.S, y, ybase, sig, self.settings, self.theta, self.wet_open
+        )
+
+    def weights(self):
+        y = {
+            (t.moisture, t.mass, t.point): t.rpm
+            for t in self.problem.targets
+            if t.moisture == 0.0 or t.moisture in self.wet_open
+        }
+        sig = {
+            (t.moisture, t.mass, t.point): math.hypot(t.se, self.sigma)
+            for t in self.problem.targets
+        }
+        return y, dict(self.problem.base), sig
+
+    def predict(self, key, params: SimParams) -> float:
+        mo, m, p = key
+        return self.S.rpm(mo, m, params.ced, params.period, params.t_stall, p)
+
+    def best_record(self, key):
+        """The successful run at *key* closest (by the surrogate) to the current
+        parameters, its predicted drift [1/min], or (None, inf)."""
+        target = self.theta.params(
+            key[0], key[1], key[2], self.settings.seed, self.settings.bulk_for(key[0])
+        )
+        best, drift = None, math.inf
+        for r in self.records():
+            if key not in r.tags or not r.ok or r.replicate_of:
+                continue
+            if r.key == self.runner.key(target) or r.params == target:
+                return r, 0.0
+            if self.S is None:
+                continue
+            d = abs(self.predict(key, target) - self.predict(key, r.params))
+            if d < drift:
+                best, drift = r, d
+        return best, drift
+
+    def failed_at(self, key, params):
+        k = self.runner.key(params)
+        r = self.runner.records.get(k)
+        if r is None or r.ok:
+            return False
+        retry = self.runner.key(replace(params, dt_scale=params.dt_scale * 0.5))
+        rr = self.runner.records.get(retry)
+        return rr is not None and not rr.ok
+
+    def needed(self, only_missing=False):
+        tol = self.settings.tol_sigma * self.sigma
+        reqs = []
+        for key in sorted(self.active):
+            rec, drift = self.best_record(key)
+            params = self.theta.params(
+                key[0], key[1], key[2], self.settings.seed, self.settings.bulk_for(key[0])
+            )
+            if self.failed_at(key, params):
+                continue
+            if rec is None or (not only_missing and drift > tol):
+                log.debug("needs a run: %s (drift %.1f > tol %.1f rpm)", key, drift, tol)
+                reqs.append((params, {key}, "verify" if rec else "explore"))
+        return reqs
+
+    def converge(self, phase: str, only_missing=False, max_rounds=None):
+        max_rounds = max_rounds or self.settings.max_rounds
+        for _ in range(max_rounds):
+            self.refresh()
+            reqs = self.needed(only_missing)
+            # requests for the same simulation (e.g. the no-sand run of all moistures) merge
+            merged = {}
+            for params, tags, stage in reqs:
+                k = self.runner.key(params)
+                if k in merged:
+                    merged[k][1].update(tags)
+                else:
+                    merged[k] = (params, set(tags), f"{phase}:{stage}")
+            if not merged or self.runner.budget_left() <= 0:
+                return
+            log.info("%s: %d simulations", phase, len(merged))
+            self.runner.run(list(merged.values()), desc=phase)
+            self.rounds += 1
+            if only_missing:
+                self.refresh()
+                return
+
+
+def plan_phases(problem: Problem):
+    """The phases of the search: (name, target keys, explore-only, wet moisture).
+
+    An explore phase runs only points that have no run yet (it sets the scale);
+    the other phases iterate until no point drifts more than the tolerance.
+    """
+    pts = problem.points
+    mid = pts[len(pts) // 2]
+    dry_m = [m for m in problem.masses[0.0] if m > 0]
+    dry = [(0.0, m, p) for m in dry_m for p in pts]
+    nosand = [
+        (mo, 0.0, p)
+        for mo in problem.moistures
+        for p in pts
+        if any(t.moisture == mo and t.mass == 0 for t in problem.targets)
+    ]
+    phases = []
+    if dry_m:
+        phases.append(("stage 2 explore", [(0.0, dry_m[len(dry_m) // 2], mid)], True, None))
+        phases.append(("stage 2 mid point", [k for k in dry if k[2] == mid], False, None))
+        if len(pts) > 1:  # the speed dependence: the middle mass at the other pressures
+            phases.append(
+                (
+                    "stage 2 speed",
+                    [(0.0, dry_m[len(dry_m) // 2], p) for p in pts if p != mid],
+                    True,
+                    None,
+                )
+            )
+    phases.append(("stages 1+2", dry + nosand, False, None))
+    wet = [mo for mo in problem.moistures if mo > 0]
+    for i, mo in enumerate(wet):
+        wm = [m for m in problem.masses[mo] if m > 0]
+        keys = [(mo, m, p) for m in wm for p in pts]
+        if i == 0 and wm:
+            phases.append((f"stage 3 explore {mo:g} %", [k for k in keys if k[2] == mid], True, mo))
+        phases.append((f"stage 3 {mo:g} %", keys, False, mo))
+    return phases
+
+
+def replicates(st: State):
+    """Seed replicates of the fastest non-stalled explore runs (DEM noise)."""
+    base = [
+        r
+        for r in st.records()
+        if r.ok and r.params.mass > 0 and r.result.rpm > 0 and not r.replicate_of and not r.retry_of
+    ]
+    base.sort(key=lambda r: -r.result.rpm)
+    for i, src in enumerate(base[: st.settings.replicates]):
+        p = replace(src.params, seed=src.params.seed + 1 + i)
+        for rec in st.runner.run([(p, set(), "replicate")], desc="seed replicates"):
+            if not rec.retry_of:
+                rec.replicate_of = src.key

@@ -1,0 +1,62 @@
+"""The knobs of the calibration search, and the unit conversion it shares."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+RAD_PER_RPM = 2.0 * math.pi / 60.0
+
+
+def omega(rpm):
+    """Shaft speed [rad/s] from *rpm* [1/min]."""
+    return rpm * RAD_PER_RPM
+
+
+@dataclass
+class Settings:
+    """Knobs of the search.
+
+    Parameters
+    ----------
+    t_stall_guess : float
+        Starting stall torque [N m] (any order of magnitude works: stalled runs
+        push the surrogate up).
+    ced_max : float
+        Upper bound of the CED search [J/m^3].
+    tol_sigma : float
+        A point is re-simulated when the parameters moved its predicted rpm by
+        more than ``tol_sigma`` times the DEM noise; the default 1.96*sqrt(2)
+        is the 95 % band of the difference of two runs that differ by noise only.
+    min_noise_rpm : float
+        Floor of the DEM noise estimate [1/min].
+    min_target_se : float
+        Floor of a target's standard error [1/min] (stalled targets have 0).
+    max_runs : int
+        Hard cap on new simulations in one call.
+    max_rounds : int
+        Cap on verification rounds per phase.
+    replicates : int
+        Seed replicates run to measure the DEM noise.
+    seed : int
+        Seed of the bed filling of every run (replicates use seed+1...).
+    bulk_density : dict
+        Bulk density of the sand per moisture content [kg/m^3] (moist sand
+        bulks, so the same mass stands higher); it sets each run's bed height.
+        Empty: the simulator's default. The CLI reads ``labdata/bulk_density.csv``.
+    """
+
+    t_stall_guess: float = 5.0
+    ced_max: float = 1.0e5
+    tol_sigma: float = 2.77
+    min_noise_rpm: float = 0.5
+    min_target_se: float = 1.0
+    max_runs: int = 80
+    max_rounds: int = 4
+    replicates: int = 1
+    seed: int = 1
+    bulk_density: dict = field(default_factory=dict)
+
+    def bulk_for(self, moisture: float) -> float:
+        """Bulk density at *moisture* [kg/m^3], 0 (the simulator's default) if not given."""
+        return float(self.bulk_density.get(float(moisture), 0.0))

@@ -1,0 +1,70 @@
+"""A short text summary of a calibration Dataset: what a person sees at the
+end of ``sandcal calibrate`` (as :func:`sandcal.fit.summary` is for the fit)."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import xarray as xr
+
+
+def _pm(v, e, fmt):
+    return f"{v:{fmt}} ± {e:<{fmt}}"
+
+
+def _study(v, fmt):
+    return f"{v:{fmt}}" if math.isfinite(v) else "-"
+
+
+def _study_value(ds, name, **sel) -> float:
+    return float(ds[name].sel(**sel)) if name in ds else math.nan
+
+
+def summary(ds: xr.Dataset) -> str:
+    """The calibrated parameters beside the study's, the best mappings, model
+    against experiment, the DEM runs and any failed run, as text."""
+    lines = [f"{'point [kPa]':>12} {'period [s]':>18} {'T_stall [N m]':>18} {'study period':>14}"]
+    for p in ds["point"].values:
+        s = ds.sel(point=p)
+        lines.append(
+            f"{p:12g} {_pm(float(s.period), float(s.period_se), '.4f'):>18}"
+            f" {_pm(float(s.t_stall), float(s.t_stall_se), '.3f'):>18}"
+            f" {_study(_study_value(ds, 'report_period', point=p), '.2f'):>14}"
+        )
+    lines.append(f"{'moisture [%]':>12} {'CED [J/m^3]':>18} {'study CED':>14}")
+    for m in ds["moisture"].values:
+        s = ds.sel(moisture=m)
+        lines.append(
+            f"{m:12g} {_pm(float(s.ced), float(s.ced_se), '.0f'):>18}"
+            f" {_study(_study_value(ds, 'report_ced', moisture=m), '.0f'):>14}"
+        )
+    a = ds.attrs
+    best = json.loads(a.get("best_mapping", "{}"))
+    if best:
+        lines.append(
+            "best mappings by AIC: " + ", ".join(f"{k}: {v}" for k, v in best.items() if v)
+        )
+    s_rms = float(a.get("report_rms_difference", math.nan))
+    s_max = float(a.get("report_max_abs_difference", math.nan))
+    study = f" (study: RMS {s_rms:g} rpm, max {s_max:g} rpm)" if math.isfinite(s_rms) else ""
+    lines.append(
+        f"model - experiment over {a['n_points']} points: RMS {a['rms_difference']:.1f} rpm, "
+        f"max {a['max_abs_difference']:.1f} rpm" + study
+    )
+    lines.append(
+        f"DEM runs: {a['n_simulations_new']} new, {a['n_simulations_cached']} from the cache, "
+        f"{a['n_simulations_used']} used; noise {a['dem_noise_rpm']:.1f} rpm, tolerance "
+        f"{a['tolerance_rpm']:.1f} rpm; simulation wall time {a['simulation_wall_s']:.1f} s"
+    )
+    bound = json.loads(a.get("at_search_bound", "[]"))
+    if bound:
+        lines.append("at the search bound (no standard error): " + ", ".join(bound))
+    for f in json.loads(a.get("failed_runs", "[]")):
+        prm = f["params"]
+        lines.append(
+            f"failed run: mass {prm['mass']:g} kg, CED {prm['ced']:g}, period {prm['period']:g} s, "
+            f"T_stall {prm['t_stall']:g} N m, dt_scale {prm['dt_scale']:g}: {f['reason']}"
+            + (" (retried with dt_scale 0.5)" if f["retried"] else "")
+        )
+    return "\n".join(lines)

@@ -1,0 +1,238 @@
+"""Uncertainties of the calibrated parameters and the mappings fitted to them.
+
+The standard errors come from linear error propagation of every target's
+error (target se and DEM noise) through the whole solve, scaled by
+``sqrt(max(1, reduced chi^2))`` of each stage. The mappings ``period(p)``,
+``T_stall(p)`` and ``CED(moisture)`` are weighted least-squares fits ranked by AIC.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+
+import numpy as np
+
+from .search import State, solve
+
+log = logging.getLogger(__name__)
+
+
+def parameter_errors(st: State):
+    """Standard errors of T_stall(p), period(p), CED(moisture) by linear error
+    propagation of every target's error (target se and DEM noise) through the
+    whole solve, scaled by sqrt(max(1, reduced chi^2)) of each stage."""
+    y, ybase, sig = st.weights()
+    theta = solve(st.problem, st.S, y, ybase, sig, st.settings, st.theta, st.wet_open)
+    names = [("t_stall", p) for p in st.problem.points] + [("period", p) for p in st.problem.points]
+    names += [("ced", m) for m in st.problem.moistures]
+
+    def vec(th):
+        return np.array([getattr(th, n)[k] for n, k in names])
+
+    def solved(yy, bb):
+        return vec(solve(st.problem, st.S, yy, bb, sig, st.settings, theta, st.wet_open, True))
+
+    def shifted(d, key, h):
+        out = dict(d)
+        out[key] += h
+        return out
+
+    v0 = vec(theta)
+    var = np.zeros(v0.size)
+    # central differences of the solution w.r.t. each target and each baseline,
+    # weighted by that input's standard error
+    for key in list(y):
+        h = 0.25 * sig[key]
+        d = (solved(shifted(y, key, h), ybase) - solved(shifted(y, key, -h), ybase)) / (2 * h)
+        var += (d * sig[key]) ** 2
+    for p in st.problem.points:
+        h = 0.25 * max(st.problem.base_se[p], 1e-3)
+        d = (solved(y, shifted(ybase, p, h)) - solved(y, shifted(ybase, p, -h))) / (2 * h)
+        var += (d * st.problem.base_se[p]) ** 2
+    se = np.sqrt(var)
+    # chi^2 per stage on the surrogate at the solution
+    chi = {}
+    dry = [k for k in y if k[0] == 0.0 and k[1] > 0]
+    chi["dry"] = chi2(st, theta, dry, y, sig, n_par=len(st.problem.points))
+    for m in st.problem.moistures:
+        if m > 0:
+            keys = [k for k in y if k[0] == m and k[1] > 0]
+            chi[m] = chi2(st, theta, keys, y, sig, n_par=1)
+    out = {}
+    for (n, k), s in zip(names, se, strict=True):
+        scale = math.sqrt(max(1.0, chi["dry"] if n != "ced" else chi.get(k, 1.0)))
+        if n == "ced" and k == 0.0:
+            s = 0.0
+        out[(n, k)] = float(s * scale)
+    return theta, out, chi
+
+
+def chi2(st, theta, keys, y, sig, n_par):
+    if not keys:
+        return 1.0
+    r = [
+        (
+            (
+                st.S.rpm(
+                    k[0],
+                    k[1],
+                    theta.ced.get(k[0], 0.0),
+                    theta.period[k[2]],
+                    theta.t_stall[k[2]],
+                    k[2],
+                )
+                - y[k]
+            )
+            / sig[k]
+        )
+        ** 2
+        for k in keys
+    ]
+    dof = max(len(keys) - n_par, 1)
+    return float(sum(r) / dof)
+
+
+MAPPINGS = {
+    "linear": ("a + b*x", lambda x, a, b: a + b * x, 2),
+    "reciprocal": ("a + b/x", lambda x, a, b: a + b / x, 2),
+    "exponential": ("a*exp(-x/b) + c", lambda x, a, b, c: a * np.exp(-x / b) + c, 3),
+    "proportional": ("b*x", lambda x, b: b * x, 1),
+}
+
+
+def fit_mapping(x, y, se, models):
+    """Weighted least-squares fits of ``y(x)`` for each model name.
+
+    Returns a dict name -> (coef, coef_se, chi2, aic) or None where the model has
+    as many parameters as points (AIC = chi2 + 2k).
+    """
+    import warnings
+
+    from scipy.optimize import OptimizeWarning, curve_fit
+
+    x = np.asarray(x, float)
+    y = np.asarray(y, float)
+    se = np.maximum(np.asarray(se, float), 1e-12)
+    out = {}
+    for name in models:
+        _, f, k = MAPPINGS[name]
+        if x.size <= k:
+            out[name] = None
+            continue
+        if name == "linear":
+            p0 = np.polyfit(x, y, 1)[::-1]
+        elif name == "reciprocal":
+            p0 = np.polyfit(1 / x, y, 1)[::-1]
+        elif name == "exponential":
+            p0 = [y[0] - y[-1], (x[-1] - x[0]) / 2, y[-1]]
+        else:
+            p0 = [float(np.sum(x * y) / np.sum(x * x))]
+        try:
+            with warnings.catch_warnings():
+                # a degenerate fit returns an infinite covariance; reported as NaN below
+                warnings.simplefilter("ignore", OptimizeWarning)
+                coef, cov = curve_fit(f, x, y, p0=p0, sigma=se, absolute_sigma=True, maxfev=20000)
+        except (RuntimeError, ValueError):
+            out[name] = None
+            continue
+        cov = np.where(np.isfinite(cov), cov, np.nan)
+        chi2 = float(np.sum(((f(x, *coef) - y) / se) ** 2))
+        out[name] = (coef, np.sqrt(np.diag(cov)), chi2, chi2 + 2 * k)
+    return out
+
+
+#: Units of each mapping's coefficients (a, b, c), from the units of y and x.
+COEF_UNITS = {
+    "linear": ("{y}", "{y}/{x}", None),
+    "reciprocal": ("{y}", "{y} {x}", None),
+    "exponential": ("{y}", "{x}", "{y}"),
+    "proportional": (None, "{y}/{x}", None),
+}
+
+#: The mappings fitted to each parameter: (x [units], y [units], model names).
+MAPPED = {
+    "period": ("kPa", "s", ("linear", "reciprocal", "exponential")),
+    "t_stall": ("kPa", "N m", ("linear",)),
+    "ced": ("percent", "J/m^3", ("proportional", "linear")),
+}
+
+
+def coef_units(name: str) -> str:
+    """The units of ``<name>_fit_coef``: one entry per model and coefficient, as
+    ``model: a [s], b [s/kPa]; ...`` (they differ between the models)."""
+    x, y, models = MAPPED[name]
+    parts = []
+    for m in models:
+        cs = [
+            f"{c} [{u.format(x=x, y=y)}]"
+            for c, u in zip("abc", COEF_UNITS[m], strict=True)
+            if u is not None
+        ]
+        parts.append(f"{m}: {', '.join(cs)}")
+    return "; ".join(parts)
+
+
+def fit_mappings(theta, se, pts, moist) -> dict:
+    """name -> (``fit_mapping`` result, model names) for period, t_stall and ced."""
+    wet = [m for m in moist if m > 0]
+    data = {
+        "period": (pts, [theta.period[p] for p in pts], [se[("period", p)] for p in pts]),
+        "t_stall": (pts, [theta.t_stall[p] for p in pts], [se[("t_stall", p)] for p in pts]),
+        "ced": (moist[moist > 0], [theta.ced[m] for m in wet], [se[("ced", m)] for m in wet]),
+    }
+    out = {}
+    for name, (x, yv, ys) in data.items():
+        models = MAPPED[name][2]
+        out[name] = (fit_mapping(x, yv, ys, models), models)
+    return out
+
+
+def best_mappings(fits: dict) -> dict:
+    """name -> the model with the lowest AIC ('' where none could be fitted)."""
+    best = {}
+    for name, (res, _models) in fits.items():
+        cands = [(r[3], m) for m, r in res.items() if r is not None]
+        best[name] = min(cands)[1] if cands else ""
+    return best
+
+
+def flag_undefined(theta, se: dict, settings) -> list[str]:
+    """Set to NaN the standard errors that are undefined (a CED at a search bound,
+    a parameter the solve did not move); return what was flagged, for the
+    ``at_search_bound`` attribute."""
+    at_bound = []
+    for m, e in theta.ced.items():
+        if m > 0 and e >= 0.99 * settings.ced_max:
+            log.warning(
+                "CED at %g %% is at the search bound (%g J/m^3): the model cannot slow "
+                "the sand enough; its standard error is undefined",
+                m,
+                settings.ced_max,
+            )
+            se[("ced", m)] = float("nan")
+            at_bound.append(f"ced {m:g} %")
+        elif m > 0 and e <= 1e-3 * settings.ced_max:
+            log.warning(
+                "CED at %g %% is at the lower search bound (%g J/m^3): no cohesion "
+                "improves the fit (the model's response to CED is flat or jumps, e.g. "
+                "between stalling and clearing the sand); its standard error is undefined",
+                m,
+                e,
+            )
+            se[("ced", m)] = float("nan")
+            at_bound.append(f"ced {m:g} % (lower bound)")
+    for (name, key), v in list(se.items()):
+        fixed = name == "ced" and key == 0.0  # CED = 0 for dry sand by definition
+        if not fixed and np.isfinite(v) and v <= 0.0:
+            # the solution did not move under any perturbation of the targets: the
+            # model's response is flat or jumps (e.g. stall vs clearing) near it
+            log.warning(
+                "%s at %g: the model's response is flat or discontinuous there, so its "
+                "standard error is undefined (reported as NaN)",
+                name,
+                key,
+            )
+            se[(name, key)] = float("nan")
+            at_bound.append(f"{name} {key:g} (undefined error)")
+    return at_bound
