@@ -40,6 +40,7 @@ from . import __version__
 from . import schema as S
 from .errors import InputError
 from .io import rawlogs
+from .io.checksum import sha256_bytes
 from .io.rawlogs import Readings, SessionLog, Steps
 
 log = logging.getLogger(__name__)
@@ -452,7 +453,7 @@ def ingest_folder(
         """Read, hash, parse and assign one tachometer export (runs in a worker thread)."""
         path = lg.folder / rawlogs.TACHOMETER_FILE
         data = path.read_bytes()
-        digest = rawlogs.sha256_hex(data)
+        digest = sha256_bytes(data)
         readings = rawlogs.parse_tachometer(data, file=path)
         del data
         a = assign_readings(lg.steps, readings)

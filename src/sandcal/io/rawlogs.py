@@ -16,7 +16,6 @@ that the message can name it.
 from __future__ import annotations
 
 import datetime as _dt
-import hashlib
 import io
 import math
 import re
@@ -28,6 +27,7 @@ import numpy as np
 import pandas as pd
 
 from ..errors import InputError
+from .checksum import sha256_bytes
 
 SESSION_FILE = "session.toml"
 REGULATOR_FILE = "regulator.csv"
@@ -745,14 +745,9 @@ def find_sessions(raw_dir) -> list[Path]:
     return folders
 
 
-def sha256_hex(data: bytes) -> str:
-    """Hex sha256 digest of *data*."""
-    return hashlib.sha256(data).hexdigest()
-
-
 def _read(path: Path) -> tuple[bytes, str]:
     data = path.read_bytes()
-    return data, sha256_hex(data)
+    return data, sha256_bytes(data)
 
 
 def read_session(folder, *, readings: bool = True, display=None) -> SessionLog:
