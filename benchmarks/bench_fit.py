@@ -82,7 +82,7 @@ def main(argv=None):
     )
 
     st = step_stats(y, use)
-    t_ols = best_of(lambda: ols_lines(x, step_stats(y, use), sigma_x=14.4), reps)
+    t_ols = best_of(lambda: ols_lines(x, step_stats(y, use), pressure_sd=14.4), reps)
     t_york = best_of(lambda: york_lines(x, st, 14.4), reps)
     t_all = best_of(lambda: fit_trendlines(ds), 1)
     res = ols_lines(x, st)

@@ -175,7 +175,7 @@ def test_step_scale_never_below_the_reading_error_model():
     y = (-300 + 0.7 * x)[None, :, None] + np.array([[[-0.1, 0.0, 0.1]]])
     st = step_stats(y, np.ones_like(y, bool))
     bare = ols_lines(x, st)
-    floor = ols_lines(x, st, sigma_x=10.0)
+    floor = ols_lines(x, st, pressure_sd=10.0)
     sw2 = 0.01  # pooled repeat variance
     want = 3 * (0.7**2 * 10.0**2) + sw2  # n (b^2 sx^2) + sw^2
     np.testing.assert_allclose(floor["scale"], want, rtol=1e-6)

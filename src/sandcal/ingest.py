@@ -237,7 +237,7 @@ def session_table(logs: list[SessionLog], coords, folder_names=None) -> xr.Datas
     nm, nr = coords[S.MOISTURE].size, coords[S.RUN].size
     date = np.full((nm, nr), np.datetime64("NaT"), "datetime64[ns]")
     temp = np.full((nm, nr), np.nan)
-    perr = np.full((nm, nr), np.nan)
+    pressure_error = np.full((nm, nr), np.nan)
     rres = np.full((nm, nr), np.nan)
     folder = np.full((nm, nr), "", dtype=object)
     material = np.full((nm, nr), "", dtype=object)
@@ -248,7 +248,7 @@ def session_table(logs: list[SessionLog], coords, folder_names=None) -> xr.Datas
         date[i, j] = np.datetime64(lg.meta.date, "ns")
         if lg.meta.ambient_temperature is not None:
             temp[i, j] = lg.meta.ambient_temperature
-        perr[i, j] = lg.meta.pressure_error
+        pressure_error[i, j] = lg.meta.pressure_error
         rres[i, j] = lg.meta.rpm_resolution
         folder[i, j] = str(folder_names[lg.folder]) if folder_names else str(lg.folder)
         material[i, j] = lg.meta.material
@@ -256,7 +256,7 @@ def session_table(logs: list[SessionLog], coords, folder_names=None) -> xr.Datas
     dims = (S.MOISTURE, S.RUN)
     ds = xr.Dataset(
         {
-            "pressure_error": (dims, perr),
+            "pressure_error": (dims, pressure_error),
             "session_date": (dims, date),
             "ambient_temperature": (dims, temp),
             "source_folder": (dims, folder.astype(str)),

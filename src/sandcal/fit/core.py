@@ -11,7 +11,7 @@ import warnings
 import numpy as np
 import xarray as xr
 
-from .. import schema
+from .. import gauge, schema
 from ..errors import InputError
 from . import spec as S
 from .lines import line_value_var, ols_lines, step_stats, york_lines
@@ -27,8 +27,6 @@ FREE_K = 3.0
 MIN_POINTS = 3
 #: Confidence level of the stored intervals.
 CONFIDENCE = 0.95
-#: pressure_error is the half-width of a uniform reading error: sd = half-width / sqrt(3).
-UNIFORM_SD = 1.0 / np.sqrt(3.0)
 
 LINE_DIMS = schema.LINE_DIMS
 
@@ -145,10 +143,12 @@ def fit_trendlines(
     )
     M, A, R, P, _ = y.shape
     if "pressure_error" in ds:
-        pe = ds["pressure_error"].transpose(schema.MOISTURE, schema.RUN).values.astype(float)
+        pressure_error = (
+            ds["pressure_error"].transpose(schema.MOISTURE, schema.RUN).values.astype(float)
+        )
     else:
         log.warning("no pressure_error in the dataset: the York fit takes the pressure as exact")
-        pe = np.zeros((M, R))
+        pressure_error = np.zeros((M, R))
 
     # --- step classes that need no line -----------------------------------
     fin = np.isfinite(y)
@@ -173,7 +173,7 @@ def fit_trendlines(
     tol_stat = free_k * np.sqrt(base["resid_sd"][..., None] ** 2 + varB)  # (M, R, P)
     tol = np.fmax(
         tol_stat[:, None],
-        (np.abs(b0) * pe)[:, None, :, None]
+        (np.abs(b0) * pressure_error)[:, None, :, None]
         + free_k * np.sqrt(varB[:, None] + np.nan_to_num(noise)),
     )  # (M, A, R, P)
     with np.errstate(invalid="ignore"):
@@ -194,15 +194,15 @@ def fit_trendlines(
     # --- the lines ---------------------------------------------------------
     use = turn_read & (contact | initial)[..., None]
     st = step_stats(y, use)
-    sx = pe * UNIFORM_SD  # (M, R)
+    pressure_sd = gauge.pressure_sd(pressure_error)  # (M, R)
     ols = ols_lines(x, st, min_steps=min_points)
-    york = york_lines(x, st, sx[:, None, :], min_steps=min_points)
+    york = york_lines(x, st, pressure_sd[:, None, :], min_steps=min_points)
     # A 3- or 4-step line can fit by luck far better than its errors allow. The
     # scatter of a step about its line is pooled over all lines of the session
     # (same gauge, same day), as a pressure scatter, and no line's scale is
     # taken below it; the same for the York reduced chi-square.
     sp_fit = _session_pressure_sd(ols, st)  # (M, R)
-    ols = ols_lines(x, st, min_steps=min_points, sigma_x=sp_fit[:, None, :])
+    ols = ols_lines(x, st, min_steps=min_points, pressure_sd=sp_fit[:, None, :])
     chi2_s = _session_mean(york["chi2_reduced"], ols["dof"])  # (M, R)
     k2 = np.fmax(york["chi2_reduced"], chi2_s[:, None, :])
     for v in ("var_intercept", "var_slope", "cov"):
@@ -326,7 +326,7 @@ def fit_trendlines(
         "odr_slope_intercept_cov": (dims_l, york["cov"]),
         "odr_chi2_reduced": (dims_l, york["chi2_reduced"]),
         "odr_converged": (dims_l, york["converged"].astype(np.int8)),
-        "pressure_sd": (dims_b, sx),
+        "pressure_sd": (dims_b, pressure_sd),
         "pressure_sd_fit": (dims_b, sp_fit),
         "regime": (dims_step, regime),
         "step_mean_rpm": (dims_step, st_turn.mean),

@@ -59,7 +59,7 @@ def step_stats(y, use):
     return StepStats(n, mean, ssw)
 
 
-def ols_lines(x, st: StepStats, *, min_steps: int = 3, sigma_x=None):
+def ols_lines(x, st: StepStats, *, min_steps: int = 3, pressure_sd=None):
     """Ordinary least squares ``y = a + b x`` on every used reading, per line.
 
     Parameters
@@ -70,7 +70,7 @@ def ols_lines(x, st: StepStats, *, min_steps: int = 3, sigma_x=None):
         Per-step sums of the used readings.
     min_steps : int
         Lines with fewer distinct pressure steps get NaN estimates.
-    sigma_x : ndarray or float, optional
+    pressure_sd : ndarray or float, optional
         Standard uncertainty of a pressure reading [kPa], broadcastable to the
         line axes. When given, the step-level residual variance is never taken
         below what this reading error and the repeat scatter alone would give
@@ -116,7 +116,7 @@ def ols_lines(x, st: StepStats, *, min_steps: int = 3, sigma_x=None):
     (exactly so), with :math:`K` steps and :math:`N` readings.
 
     With few steps (3 or 4) :math:`s^2` is itself very uncertain and can come
-    out far too small. With ``sigma_x`` the scale used (``scale``) is
+    out far too small. With ``pressure_sd`` the scale used (``scale``) is
     :math:`\\max(s^2, \\overline{n_i (b^2 \\sigma_x^2 + s_w^2/n_i)})`: a step mean
     scatters at least by the slope times the pressure reading error plus the
     repeat scatter :math:`s_w`. ``scale_resid`` is :math:`s^2` itself.
@@ -150,9 +150,9 @@ def ols_lines(x, st: StepStats, *, min_steps: int = 3, sigma_x=None):
         resid_sd = np.sqrt(s2 * K / N)
         within_sd = np.sqrt(ssw / (N - K))
         s2_resid = s2
-        if sigma_x is not None:
+        if pressure_sd is not None:
             sw2 = np.where(np.isfinite(within_sd), within_sd**2, 0.0)
-            vx = np.broadcast_to(np.asarray(sigma_x, float) ** 2, K.shape)
+            vx = np.broadcast_to(np.asarray(pressure_sd, float) ** 2, K.shape)
             floor = (
                 np.where(has, n * (b * b * vx)[..., None] + sw2[..., None], 0.0).sum(axis=-1) / K
             )
@@ -187,7 +187,7 @@ def _ols_out(a, b, s2, s2_iid, inv_a, inv_b, inv_c, r2, resid_sd, within_sd):
 
 
 def york_lines(
-    x, st: StepStats, sigma_x, *, sigma_y_floor=1e-3, min_steps=3, max_iter=100, rtol=1e-10
+    x, st: StepStats, pressure_sd, *, sigma_y_floor=1e-3, min_steps=3, max_iter=100, rtol=1e-10
 ):
     """Errors-in-variables straight line (York et al. 2004), vectorised over lines.
 
@@ -202,7 +202,7 @@ def york_lines(
         Gauge pressure per step [kPa], broadcastable to ``st.n``.
     st : StepStats
         Per-step sums of the used readings.
-    sigma_x : ndarray or float
+    pressure_sd : ndarray or float
         Standard uncertainty of a pressure reading [kPa], broadcastable to the
         line axes.
     sigma_y_floor : float
@@ -251,7 +251,7 @@ def york_lines(
     with np.errstate(invalid="ignore", divide="ignore"):
         vy = np.maximum(sw2[..., None] / n, sigma_y_floor**2)
     vy = np.where(has, vy, 1.0)
-    vx = np.broadcast_to(np.asarray(sigma_x, float) ** 2, K.shape)[..., None]
+    vx = np.broadcast_to(np.asarray(pressure_sd, float) ** 2, K.shape)[..., None]
     # start from OLS on the means
     ols = ols_lines(x, StepStats(has.astype(float), st.mean, np.zeros_like(n)), min_steps=2)
     b = np.where(np.isfinite(ols["slope"]), ols["slope"], 0.0)

@@ -27,6 +27,7 @@ import numpy as np
 import pandas as pd
 
 from ..errors import InputError
+from ..gauge import pressure_error
 from .checksum import sha256_bytes
 
 SESSION_FILE = "session.toml"
@@ -61,8 +62,8 @@ class SessionMeta:
 
     @property
     def pressure_error(self) -> float:
-        """Reading error of the gauge, half its resolution [kPa]."""
-        return self.pressure_resolution / 2.0
+        """Reading error of the gauge [kPa] (:func:`sandcal.gauge.pressure_error`)."""
+        return pressure_error(self.pressure_resolution)
 
 
 @dataclass
