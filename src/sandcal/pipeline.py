@@ -96,8 +96,8 @@ def fit(
     """
     from . import __version__
     from .fit import fit_trendlines, rpm_at
+    from .io.checksum import sha256_file
     from .io.experiments import open_experiments
-    from .io.report import sha256_file
     from .io.trendlines import write_rpm_table, write_trendlines
 
     processed = Path(processed)
@@ -185,18 +185,47 @@ def simulator(kind: str = "dem", processed: PathLike = "processed", *, preset="f
         from .standin import StandIn
 
         return StandIn()
-    from .errors import WorkError
+    from .dem import Simulator
 
-    try:
-        from .dem import Simulator
-    except ImportError as exc:  # pragma: no cover - depends on the installation
-        raise WorkError(f"the LAMMPS model is not available ({exc})") from None
     return Simulator(
         preset=preset,
         config=CALIBRATION_CONFIG,
         mpi_ranks=mpi_ranks,
         workdir=Path(processed) / "cache" / "dem",
     )
+
+
+def _calibration_inputs(processed, sim, *, trendlines, points, moistures, preset, mpi_ranks, **kw):
+    """The simulator, its kind (or None), the targets and the settings of a calibration."""
+    from .calibrate import Settings
+    from .fit import calibration_targets
+    from .io.trendlines import open_trendlines
+
+    kind = sim if isinstance(sim, str) else None
+    if kind is not None:
+        sim = simulator(kind, processed, preset=preset, mpi_ranks=mpi_ranks)
+    trend = open_trendlines(Path(trendlines) if trendlines else processed / TRENDLINES)
+    guess = kw["t_stall_guess"] or getattr(sim, "t_stall_guess", None) or 5.0
+    targets = calibration_targets(trend, list(points))
+    settings = Settings(
+        t_stall_guess=float(guess),
+        max_runs=kw["max_runs"],
+        seed=kw["seed"],
+        bulk_density=_bulk_density(kw["bulk_density"], targets, moistures),
+    )
+    return sim, kind, targets, settings
+
+
+def _study(labdata):
+    """The study's calibration from *labdata*, or None where its tables are absent."""
+    from .io.labdata import FILES, read_study
+
+    if labdata is None:
+        return None
+    folder = Path(labdata)
+    if not all((folder / FILES[k]).is_file() for k in ("period", "ced", "rpm300_500")):
+        return None
+    return read_study(folder)
 
 
 def calibrate(
@@ -215,6 +244,7 @@ def calibrate(
     t_stall_guess: float | None = None,
     seed: int = 1,
     bulk_density: PathLike | None = None,
+    labdata: PathLike | None = "labdata",
     figures: bool = True,
 ) -> CalibrationOutput:
     """Calibrate against ``<processed>/trendlines.nc`` (or *trendlines*).
@@ -222,28 +252,27 @@ def calibrate(
     *sim* is ``"dem"``, ``"standin"`` (see :func:`simulator`) or a simulator
     object. Runs are cached under ``<processed>/cache/runs``, so a rerun repeats
     nothing. *bulk_density* is the CSV of the bulk density per moisture
-    (default ``labdata/bulk_density.csv``, where it exists). Writes
-    ``calibration.nc``, ``model_vs_experiment.csv`` and the calibration figures
-    under ``figures/`` (unless *figures* is false).
+    (default ``labdata/bulk_density.csv``, where it exists); the study's own
+    calibration is read from *labdata* (where its tables are) and stored beside
+    the result. Writes ``calibration.nc``, ``model_vs_experiment.csv`` and the
+    calibration figures under ``figures/`` (unless *figures* is false).
     """
-    from .calibrate import Settings
     from .calibrate import calibrate as run_calibration
-    from .fit import calibration_targets
     from .io.calibration import write_calibration, write_model_vs_experiment
-    from .io.trendlines import open_trendlines
 
     processed = Path(processed)
-    kind = sim if isinstance(sim, str) else None
-    if kind is not None:
-        sim = simulator(kind, processed, preset=preset, mpi_ranks=mpi_ranks)
-    trend = open_trendlines(Path(trendlines) if trendlines else processed / TRENDLINES)
-    guess = t_stall_guess or getattr(sim, "t_stall_guess", None) or 5.0
-    targets = calibration_targets(trend, list(points))
-    settings = Settings(
-        t_stall_guess=float(guess),
+    sim, kind, targets, settings = _calibration_inputs(
+        processed,
+        sim,
+        trendlines=trendlines,
+        points=points,
+        moistures=moistures,
+        preset=preset,
+        mpi_ranks=mpi_ranks,
+        t_stall_guess=t_stall_guess,
         max_runs=max_runs,
         seed=seed,
-        bulk_density=_bulk_density(bulk_density, targets, moistures),
+        bulk_density=bulk_density,
     )
     ds = run_calibration(
         targets,
@@ -255,6 +284,7 @@ def calibrate(
         workers=workers,
         client=client,
         settings=settings,
+        study=_study(labdata),
     )
     opts = {"points": ",".join(f"{p:g}" for p in points), "preset": preset}
     opts |= {"simulator": kind, "workers": workers, "mpi_ranks": mpi_ranks}
@@ -269,6 +299,50 @@ def calibrate(
     if figures:
         out.figures = calibration_figures(ds, processed / FIGURES)
     return out
+
+
+def calibration_plan(
+    processed: PathLike = "processed",
+    sim="dem",
+    *,
+    points: Sequence[float] = (300.0, 400.0, 500.0),
+    moistures: Sequence[float] | None = None,
+    masses=None,
+    trendlines: PathLike | None = None,
+    preset: str = "fast",
+    mpi_ranks: int = 1,
+    max_runs: int = 80,
+    t_stall_guess: float | None = None,
+    seed: int = 1,
+    bulk_density: PathLike | None = None,
+) -> list[dict]:
+    """The dry run of :func:`calibrate` (same arguments): the simulations it would
+    start with and their estimated cost (:func:`sandcal.calibrate.plan`); runs nothing."""
+    from .calibrate import plan
+
+    processed = Path(processed)
+    sim, _kind, targets, settings = _calibration_inputs(
+        processed,
+        sim,
+        trendlines=trendlines,
+        points=points,
+        moistures=moistures,
+        preset=preset,
+        mpi_ranks=mpi_ranks,
+        t_stall_guess=t_stall_guess,
+        max_runs=max_runs,
+        seed=seed,
+        bulk_density=bulk_density,
+    )
+    return plan(
+        targets,
+        sim,
+        points=list(points),
+        moistures=moistures,
+        masses=masses,
+        cache=processed / "cache" / "runs",
+        settings=settings,
+    )
 
 
 def _bulk_density(path, targets, moistures) -> dict[float, float]:

@@ -8,27 +8,10 @@ and figures under DIR/figures/."""
 
 from __future__ import annotations
 
-import logging
-import math
-from pathlib import Path
-
 from ..errors import InputError
-
-log = logging.getLogger(__name__)
+from . import options
 
 HELP = "calibrate period, stall torque and CED against the trendlines (writes calibration.nc)"
-
-
-def _floats(text, what):
-    from ..errors import InputError
-
-    try:
-        vals = [float(x) for x in text.split(",") if x.strip()]
-    except ValueError:
-        raise InputError(f"{what} wants comma-separated numbers", value=text) from None
-    if not vals or any(not math.isfinite(v) for v in vals):
-        raise InputError(f"{what} wants comma-separated numbers", value=text)
-    return vals
 
 
 def add_arguments(p):
@@ -130,89 +113,40 @@ def add_arguments(p):
     )
 
 
-def _simulator(args, processed: Path):
-    if args.simulator == "standin":
-        from ..standin import StandIn
+def show(out) -> None:
+    """Print what the calibration wrote and found."""
+    from ..calibrate import summary
 
-        return StandIn()
-    from ..dem import Simulator
-
-    from ..pipeline import CALIBRATION_CONFIG  # a snapshot picture at the end of each run
-
-    return Simulator(
-        preset=args.preset,
-        config=CALIBRATION_CONFIG,
-        mpi_ranks=args.mpi_ranks,
-        workdir=processed / "cache" / "dem",
-    )
-
-
-def _figures(ds, figdir: Path) -> list[Path]:
-    import matplotlib
-
-    matplotlib.use("Agg", force=False)
-
-    from ..io.netcdf import save_figure
-    from ..plot import calibration as pc
-
-    out = []
-
-    def save(ax, name):
-        out.append(save_figure(ax, figdir / name))
-
-    save(pc.plot_period(ds), "calibration_period.png")
-    save(pc.plot_ced(ds), "calibration_ced.png")
-    for m in ds["moisture"].values:
-        save(pc.plot_model_vs_experiment(ds, m), f"model_vs_experiment_{float(m):g}pct.png")
-    return out
-
-
-def _study(folder):
-    from ..io.labdata import FILES, read_study
-
-    folder = Path(folder)
-    if not all((folder / FILES[k]).is_file() for k in ("period", "ced", "rpm300_500")):
-        return None
-    return read_study(folder)
+    print(summary(out.calibration))
+    print(f"wrote {out.path} and {out.csv_path}")
+    if out.figures:
+        print(f"wrote {len(out.figures)} figures under {out.figures[0].parent}")
 
 
 def run(args) -> int:
-    from ..calibrate import RunCache, Settings, calibrate, plan, plan_table, summary
-    from ..errors import InputError
-    from ..fit import calibration_targets
-    from ..io.calibration import write_calibration, write_model_vs_experiment
-    from ..io.trendlines import open_trendlines
+    from .. import pipeline
+    from ..calibrate import plan_table
 
-    processed = Path(args.processed)
-    points = _floats(args.points, "--points")
-    moistures = _floats(args.moistures, "--moistures") if args.moistures else None
-    if args.masses == "contact":
-        masses = "contact"
-    else:
-        masses = _floats(args.masses, "--masses") if args.masses else None
     if args.workers < 1:
         raise InputError("--workers must be at least 1", value=args.workers)
-    trend = open_trendlines(
-        Path(args.trendlines) if args.trendlines else processed / "trendlines.nc"
-    )
-    targets = calibration_targets(trend, points)
-    sim = _simulator(args, processed)
-    guess = args.t_stall_guess or getattr(sim, "t_stall_guess", None) or 5.0
-    settings = Settings(
-        t_stall_guess=float(guess),
-        max_runs=args.max_runs,
-        seed=args.seed,
-        bulk_density=_bulk_density(args.bulk_density, targets, moistures),
-    )
-    common = dict(
-        points=points,
-        moistures=moistures,
+    masses = args.masses
+    if masses not in (None, "contact"):
+        masses = options.floats(masses, "--masses")
+    kw = dict(
+        points=options.floats(args.points, "--points"),
+        moistures=options.floats(args.moistures, "--moistures") if args.moistures else None,
         masses=masses,
-        cache=RunCache(processed / "cache" / "runs"),
-        settings=settings,
+        trendlines=args.trendlines,
+        preset=args.preset,
+        mpi_ranks=args.mpi_ranks,
+        max_runs=args.max_runs,
+        t_stall_guess=args.t_stall_guess,
+        seed=args.seed,
+        bulk_density=args.bulk_density,
     )
     if args.dry_run:
-        print(plan_table(plan(targets, sim, **common), args.workers))
+        rows = pipeline.calibration_plan(args.processed, args.simulator, **kw)
+        print(plan_table(rows, args.workers))
         return 0
     client = None
     if args.scheduler:
@@ -220,41 +154,17 @@ def run(args) -> int:
 
         client = Client(args.scheduler)
     try:
-        ds = calibrate(
-            targets, sim, workers=args.workers, client=client, study=_study(args.labdata), **common
+        out = pipeline.calibrate(
+            args.processed,
+            args.simulator,
+            workers=args.workers,
+            client=client,
+            labdata=args.labdata,
+            figures=not args.no_figures,
+            **kw,
         )
     finally:
         if client is not None:
             client.close()
-    ds.attrs["command"] = "sandcal calibrate " + " ".join(
-        f"--{k.replace('_', '-')} {v}"
-        for k, v in vars(args).items()
-        if k in ("points", "preset", "simulator", "workers", "mpi_ranks") and v is not None
-    )
-    nc = write_calibration(ds, processed / "calibration.nc")
-    csv = write_model_vs_experiment(ds, processed / "model_vs_experiment.csv")
-    print(summary(ds))
-    print(f"wrote {nc} and {csv}")
-    if not args.no_figures:
-        figs = _figures(ds, processed / "figures")
-        print(f"wrote {len(figs)} figures under {processed / 'figures'}")
+    show(out)
     return 0
-
-
-def _bulk_density(path, targets, moistures) -> dict[float, float]:
-    """Bulk density per moisture from *path*; every moisture to calibrate must be there."""
-    from ..io.labdata import read_bulk_density
-
-    if path is None:
-        path = Path("labdata") / "bulk_density.csv"
-        if not path.is_file():
-            log.warning("no %s: every bed gets the simulator's default bulk density", path)
-            return {}
-    table = read_bulk_density(path)
-    wanted = moistures if moistures is not None else [float(m) for m in targets["moisture"].values]
-    for m in wanted:
-        if float(m) not in table:
-            raise InputError(
-                f"no bulk density for {float(m):g} % moisture (add a row)", file=path, value=m
-            )
-    return table

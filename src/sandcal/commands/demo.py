@@ -56,7 +56,7 @@ def steps(args) -> list[tuple[str, object]]:
 
 def _calibrate(args) -> None:
     from .. import pipeline
-    from .calibrate import summary_text
+    from ..calibrate import summary as summary_text
 
     out = pipeline.calibrate(
         args.processed,
