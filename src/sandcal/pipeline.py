@@ -195,7 +195,20 @@ def simulator(kind: str = "dem", processed: PathLike = "processed", *, preset="f
     )
 
 
-def _calibration_inputs(processed, sim, *, trendlines, points, moistures, preset, mpi_ranks, **kw):
+def _calibration_inputs(
+    processed,
+    sim,
+    *,
+    points,
+    moistures,
+    trendlines=None,
+    preset="fast",
+    mpi_ranks=1,
+    max_runs=80,
+    t_stall_guess=None,
+    seed=1,
+    bulk_density=None,
+):
     """The simulator, its kind (or None), the targets and the settings of a calibration."""
     from .calibrate import Settings
     from .fit import calibration_targets
@@ -205,13 +218,13 @@ def _calibration_inputs(processed, sim, *, trendlines, points, moistures, preset
     if kind is not None:
         sim = simulator(kind, processed, preset=preset, mpi_ranks=mpi_ranks)
     trend = open_trendlines(Path(trendlines) if trendlines else processed / TRENDLINES)
-    guess = kw["t_stall_guess"] or getattr(sim, "t_stall_guess", None) or 5.0
+    guess = t_stall_guess or getattr(sim, "t_stall_guess", None) or 5.0
     targets = calibration_targets(trend, list(points))
     settings = Settings(
         t_stall_guess=float(guess),
-        max_runs=kw["max_runs"],
-        seed=kw["seed"],
-        bulk_density=_bulk_density(kw["bulk_density"], targets, moistures),
+        max_runs=max_runs,
+        seed=seed,
+        bulk_density=_bulk_density(bulk_density, targets, moistures),
     )
     return sim, kind, targets, settings
 
@@ -308,31 +321,17 @@ def calibration_plan(
     points: Sequence[float] = (300.0, 400.0, 500.0),
     moistures: Sequence[float] | None = None,
     masses=None,
-    trendlines: PathLike | None = None,
-    preset: str = "fast",
-    mpi_ranks: int = 1,
-    max_runs: int = 80,
-    t_stall_guess: float | None = None,
-    seed: int = 1,
-    bulk_density: PathLike | None = None,
+    **options,
 ) -> list[dict]:
-    """The dry run of :func:`calibrate` (same arguments): the simulations it would
-    start with and their estimated cost (:func:`sandcal.calibrate.plan`); runs nothing."""
+    """The dry run of :func:`calibrate`, with its arguments (``trendlines``,
+    ``preset``, ``mpi_ranks``, ``max_runs``, ``t_stall_guess``, ``seed``,
+    ``bulk_density``): the simulations it would start with and their estimated
+    cost (:func:`sandcal.calibrate.plan`). Runs nothing."""
     from .calibrate import plan
 
     processed = Path(processed)
     sim, _kind, targets, settings = _calibration_inputs(
-        processed,
-        sim,
-        trendlines=trendlines,
-        points=points,
-        moistures=moistures,
-        preset=preset,
-        mpi_ranks=mpi_ranks,
-        t_stall_guess=t_stall_guess,
-        max_runs=max_runs,
-        seed=seed,
-        bulk_density=bulk_density,
+        processed, sim, points=points, moistures=moistures, **options
     )
     return plan(
         targets,
