@@ -84,9 +84,8 @@ def test_report_shows_snapshot_and_rpm_figure_per_moisture(tmp_path):
 
 
 def test_standin_calibration_has_no_run_folders(tmp_path):
-    from sandcal.calibrate import calibrate
+    from sandcal.calibrate import RunCache, calibrate
     from sandcal.io.calibration import write_calibration
-    from sandcal.runcache import RunCache
     from sandcal.standin import StandIn, make_targets
 
     processed = tmp_path / "processed"
