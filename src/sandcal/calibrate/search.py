@@ -17,7 +17,7 @@ import numpy as np
 
 from ..seam import SimParams
 from .runner import Record, Runner, make_params
-from .settings import Settings, omega
+from .settings import Settings, omega, soft_l1
 from .surrogate import Surrogate
 from .targets import Problem
 
@@ -122,7 +122,10 @@ def solve(
         def obj(x, mo=mo, keys=keys):
             e = 100.0 * math.expm1(x)
             return sum(
-                ((S.rpm(mo, k[1], e, period[k[2]], t_stall[k[2]], k[2]) - y[k]) / sig[k]) ** 2
+                soft_l1(
+                    (S.rpm(mo, k[1], e, period[k[2]], t_stall[k[2]], k[2]) - y[k]) / sig[k],
+                    settings.robust_scale,
+                )
                 for k in keys
             )
 
@@ -161,7 +164,8 @@ def friction(records: list[Record], problem: Problem) -> dict:
 
 def dem_noise(records: list[Record], settings: Settings) -> float:
     """DEM noise of one run's rpm [1/min]: the larger of the runs' own standard
-    errors and the seed-replicate scatter."""
+    errors, the seed-replicate scatter and the bed-to-bed scatter measured for
+    the simulator (``settings.bed_scatter_rpm``)."""
     se = [
         r.result.rpm_se
         for r in records
@@ -175,7 +179,7 @@ def dem_noise(records: list[Record], settings: Settings) -> float:
     s = float(np.median(se)) if se else 0.0
     if reps:
         s = max(s, math.sqrt(float(np.mean(reps))))
-    return max(s, settings.min_noise_rpm)
+    return max(s, settings.min_noise_rpm, settings.bed_scatter_rpm)
 
 
 @dataclass

@@ -7,6 +7,16 @@ from dataclasses import dataclass, field
 
 RAD_PER_RPM = 2.0 * math.pi / 60.0
 
+#: Bed-to-bed scatter of the steady rpm per LAMMPS preset [1/min]: the standard
+#: deviation over 5 bed seeds at the same point, the largest of a free, a
+#: contact and a heavy-contact point (0 % moisture, 7.5 / 10 / 12.5 kg, 400 kPa
+#: drive), measured with ``benchmarks/bench_fidelity.py`` (table in
+#: ``benchmarks/noise_floor.md``). One run's own standard error (its batch means)
+#: does not see it, because every run of a calibration uses the same bed seed.
+#: ``report`` is not measured yet (five fills and runs of 32,000 spheres): its
+#: calibrations fall back to the runs' errors and seed replicates.
+BED_SCATTER_RPM = {"fast": 8.1, "smoke": 8.4}
+
 
 def omega(rpm):
     """Shaft speed [rad/s] from *rpm* [1/min]."""
@@ -40,6 +50,15 @@ class Settings:
         Seed replicates run to measure the DEM noise.
     seed : int
         Seed of the bed filling of every run (replicates use seed+1...).
+    bed_scatter_rpm : float
+        Bed-to-bed scatter of the steady rpm [1/min] (:data:`BED_SCATTER_RPM`
+        for the LAMMPS presets): the DEM noise is at least this.
+    robust_scale : float
+        Stage 3 (CED) weighs the standardized residuals ``z`` with the soft-L1
+        loss ``2 c^2 (sqrt(1 + (z/c)^2) - 1)``, ``c = robust_scale``: quadratic
+        within about ``c`` standard errors, linear beyond, so one point whose
+        model response jumps (a stall, or a cleared channel) cannot decide the
+        CED on its own. 0: plain least squares.
     bulk_density : dict
         Bulk density of the sand per moisture content [kg/m^3] (moist sand
         bulks, so the same mass stands higher); it sets each run's bed height.
@@ -55,8 +74,18 @@ class Settings:
     max_rounds: int = 4
     replicates: int = 1
     seed: int = 1
+    bed_scatter_rpm: float = 0.0
+    robust_scale: float = 2.0
     bulk_density: dict = field(default_factory=dict)
 
     def bulk_for(self, moisture: float) -> float:
         """Bulk density at *moisture* [kg/m^3], 0 (the simulator's default) if not given."""
         return float(self.bulk_density.get(float(moisture), 0.0))
+
+
+def soft_l1(z: float, c: float) -> float:
+    """Soft-L1 loss of a standardized residual: ``2 c^2 (sqrt(1 + (z/c)^2) - 1)``;
+    ``z^2`` for ``c <= 0``. Equals ``z^2`` to first order for ``|z| << c``."""
+    if c <= 0:
+        return z * z
+    return 2.0 * c * c * (math.sqrt(1.0 + (z / c) ** 2) - 1.0)

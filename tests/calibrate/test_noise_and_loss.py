@@ -1,0 +1,34 @@
+"""The DEM noise floor and the robust loss of stage 3, against their formulas."""
+
+import math
+
+import pytest
+
+from sandcal.calibrate.runner import Record, make_params
+from sandcal.calibrate.search import dem_noise
+from sandcal.calibrate.settings import BED_SCATTER_RPM, Settings, soft_l1
+from sandcal.seam import SimResult
+
+
+def test_soft_l1_is_quadratic_near_zero_and_linear_far_out():
+    c = 2.0
+    for z in (0.0, 0.3, -1.0, 2.5, -7.0, 40.0):
+        assert soft_l1(z, c) == pytest.approx(2 * c * c * (math.sqrt(1 + (z / c) ** 2) - 1))
+    assert soft_l1(0.1, c) == pytest.approx(0.01, rel=1e-3)  # z^2 for |z| << c
+    # far out it grows like 2 c |z|: a jumped point of 40 se weighs 160, not 1600
+    assert soft_l1(40.0, c) == pytest.approx(2 * c * 40.0 - 2 * c * c, rel=2e-3)
+    assert soft_l1(3.0, 0.0) == 9.0  # c = 0: plain least squares
+
+
+def _rec(key, rpm, se, seed=1, replicate_of=""):
+    p = make_params(10.0, 0.0, 0.2, 3.0, seed=seed, bulk_density=1550.0)
+    res = SimResult(status="ok", rpm=rpm, rpm_se=se, steady=True)
+    return Record(key, p, res, cached=False, stage="t", replicate_of=replicate_of)
+
+
+def test_dem_noise_is_at_least_the_bed_to_bed_scatter():
+    recs = [_rec("a", 200.0, 2.0), _rec("b", 150.0, 3.0), _rec("c", 204.0, 2.5, 2, "a")]
+    # runs' se median 2.5; replicate scatter sqrt((204 - 200)^2 / 2) = 2.83
+    assert dem_noise(recs, Settings()) == pytest.approx(math.sqrt(8.0))
+    s = Settings(bed_scatter_rpm=BED_SCATTER_RPM["fast"])
+    assert dem_noise(recs, s) == BED_SCATTER_RPM["fast"]
