@@ -89,7 +89,7 @@ def lammps(preset: str, workers: int, in_place: bool) -> None:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", type=int, default=8)
-    ap.add_argument("--preset", choices=("smoke", "fast", "report"), default=None)
+    ap.add_argument("--preset", choices=("smoke", "fast", "r3mm"), default=None)
     ap.add_argument("--workers", type=int, default=1)
     ap.add_argument("--in-place", action="store_true")
     args = ap.parse_args()

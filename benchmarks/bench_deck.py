@@ -1,7 +1,7 @@
 """Deck tuning of the LAMMPS impeller model: neighbour skin and a frozen deep bed.
 
     .venv/bin/python benchmarks/bench_deck.py                       # fast, 10 kg, 0.3 s per variant
-    .venv/bin/python benchmarks/bench_deck.py --preset report --t-run 0.1
+    .venv/bin/python benchmarks/bench_deck.py --preset r3mm --t-run 0.1
     .venv/bin/python benchmarks/bench_deck.py --variants skin=0.5,skin=0.8,freeze=0.012
 
 Each variant runs the same bed (same seed, same drive: the 400 kPa drive of
@@ -25,7 +25,7 @@ import tempfile
 from pathlib import Path
 
 from sandcal.dem import Simulator
-from sandcal.simulation import SimParams
+from sandcal.seam import SimParams
 
 KEYS = {"skin": "skin_factor", "freeze": "freeze_depth"}
 

@@ -110,7 +110,7 @@ def main() -> int:
     rs = smoke(p)
     per_s = rs.extra["lammps_wall_s"] / rs.extra["t_end"]
     print(f"preset smoke: {per_s:.1f} s wall per simulated second (measured, {rs.n_atoms} atoms)")
-    rep = cf.resolve("report")
+    rep = cf.resolve("r3mm")
     n_rep = cf.n_particles(MASS, rep) + len(cf.impeller_spheres(rep))
     dt_rep, _ = cf.timestep(rep)
     est = n_rep / dt_rep / rate1
@@ -119,7 +119,7 @@ def main() -> int:
         f"preset's atom-steps/s: {n_rep} atoms, dt {dt_rep:.3g} s; not measured)"
     )
     if args.report:
-        r = fixed_length("report", 0.01, root)
+        r = fixed_length("r3mm", 0.01, root)
         t0 = time.perf_counter()
         rr = r(p)
         print(

@@ -89,9 +89,9 @@ def test_rayleigh_time_of_the_report_particles():
     expect = np.pi * 0.003 * np.sqrt(2700 / g) / (0.1631 * 0.3 + 0.8766)
     assert rayleigh_time(0.003, 2700, 1e7, 0.3) == pytest.approx(expect)
     assert expect == pytest.approx(2.70e-4, rel=0.01)
-    dt, frac = timestep(resolve("report"))
+    dt, frac = timestep(resolve("r3mm"))
     assert frac == pytest.approx(0.10) and dt == pytest.approx(0.1 * expect)
-    dt, frac = timestep(resolve("report", {"numerics": {"timestep": 5e-6}}))
+    dt, frac = timestep(resolve("r3mm", {"numerics": {"timestep": 5e-6}}))
     assert dt == 5e-6 and frac == pytest.approx(5e-6 / expect)
 
 
@@ -105,7 +105,7 @@ def test_rolling_stiffness_matches_epsd2_kt():
 
 def test_particle_density_from_bulk_density_and_bed_depth():
     area = np.pi * 0.2275**2
-    for preset in ("report", "fast", "smoke"):
+    for preset in ("r3mm", "fast", "smoke"):
         cfg = resolve(preset)
         phi, bulk = cfg["sand"]["packing_fraction"], cfg["sand"]["bulk_density"]
         r = cfg["sand"]["radius"]
@@ -120,10 +120,10 @@ def test_particle_density_from_bulk_density_and_bed_depth():
         assert bed_depth(7.5, cfg, 1300.0) == pytest.approx(7.5 / (1300.0 * area))
         assert n_particles(7.5, cfg, 1300.0) > n_particles(7.5, cfg)
     # the bed height does not depend on the sphere size
-    depths = {p: bed_depth(10.0, resolve(p), 1400.0) for p in ("report", "fast", "smoke")}
+    depths = {p: bed_depth(10.0, resolve(p), 1400.0) for p in ("r3mm", "fast", "smoke")}
     assert len(set(np.round(list(depths.values()), 12))) == 1
     # no bulk density anywhere: the solid density, and depth at its packing
-    cfg = resolve("report", {"sand": {"bulk_density": 0.0}})
+    cfg = resolve("r3mm", {"sand": {"bulk_density": 0.0}})
     assert particle_density(cfg) == 2700.0
     assert bed_depth(7.5, cfg) == pytest.approx(
         7.5 / (2700 * cfg["sand"]["packing_fraction"] * area)
@@ -132,7 +132,7 @@ def test_particle_density_from_bulk_density_and_bed_depth():
 
 def test_cohesion_scale_keeps_the_bond_number():
     # Bond ~ F_coh / W ~ CED r^2 / (rho g r^3): CED' = CED r / r_ref keeps it
-    for preset in ("report", "fast", "smoke"):
+    for preset in ("r3mm", "fast", "smoke"):
         cfg = resolve(preset)
         r = cfg["sand"]["radius"]
         assert cohesion_scale(cfg) == pytest.approx(r / 0.003)
@@ -144,7 +144,7 @@ CED_TEST = 5000.0
 
 
 def test_impeller_geometry_and_inertia():
-    cfg = resolve("report")
+    cfg = resolve("r3mm")
     sph = impeller_spheres(cfg)
     x, y, z, r = sph.T
     assert abs(x.sum()) < 1e-12 and np.all(y == 0)  # centre of mass on the axis
@@ -187,3 +187,8 @@ def test_run_shorter_than_the_transient_is_not_steady_but_has_a_mean():
     t, y = _series(lambda t: np.full_like(t, 50.0), t_end=0.3)
     ss = steady_state(t, y, RULE)
     assert not ss.steady and ss.mean == 50.0 and ss.n_batches == 0
+
+
+def test_old_preset_name_report_is_r3mm():
+    assert resolve("report") == resolve("r3mm")
+    assert resolve("r3mm")["preset"] == "r3mm" and resolve("r3mm")["sand"]["radius"] == 0.003

@@ -225,7 +225,7 @@ def test_command_writes_the_page_from_what_exists(tmp_path, capsys):
     page = (tmp_path / "report" / "index.html").read_text()
     out = capsys.readouterr().out
     assert "not yet made: trendlines, calibration" in out
-    from sandcal.io.report import sha256_file
+    from sandcal.io.checksum import sha256_file
 
     assert sha256_file(tmp_path / "experiments.nc") in page
     assert "No trendlines yet" in text_of(page, "r2")

@@ -2,7 +2,7 @@
 in a thread pool or on Dask, and the persistent run cache.
 
 A run is keyed by the SHA-256 of its inputs: every field of
-:class:`~sandcal.simulation.SimParams` plus the simulator's ``identity()``
+:class:`~sandcal.seam.SimParams` plus the simulator's ``identity()``
 (preset, geometry, engine version...). Each result is written atomically to
 ``<root>/<key>.json`` as soon as the run finishes, so a calibration that is
 interrupted, re-run or extended repeats no finished run.

@@ -27,12 +27,7 @@ def add_arguments(p):
         metavar="FILE",
         help="trendlines file (default DIR/trendlines.nc)",
     )
-    p.add_argument(
-        "--points",
-        default="300,400,500",
-        metavar="P1,P2,...",
-        help="pressure points [kPa] (default 300,400,500)",
-    )
+    options.add_calibration(p, workers=1, workers_help="simulations run side by side (default 1)")
     p.add_argument(
         "--moistures",
         default=None,
@@ -46,26 +41,6 @@ def add_arguments(p):
         help="masses [kg] used at every moisture (default: the study's "
         "0/10/12.5/15 kg at 0 %% and 0/7.5/10/12.5 kg at 2 and 4 %%); 'contact': "
         "at each moisture the masses measured in the contact regime at a point",
-    )
-    p.add_argument(
-        "--preset",
-        choices=("smoke", "fast", "report"),
-        default="fast",
-        help="DEM preset (default fast)",
-    )
-    p.add_argument(
-        "--simulator",
-        choices=("dem", "standin"),
-        default="dem",
-        help="dem: LAMMPS; standin: the analytic stand-in (a demonstration with "
-        "a known answer, not the rig)",
-    )
-    p.add_argument(
-        "--workers",
-        type=int,
-        default=1,
-        metavar="N",
-        help="simulations run side by side (default 1)",
     )
     p.add_argument(
         "--mpi-ranks", type=int, default=1, metavar="M", help="MPI ranks per LAMMPS run (default 1)"

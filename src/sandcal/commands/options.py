@@ -24,6 +24,28 @@ def add_labdata(p, help="folder of the study's published tables (default labdata
     p.add_argument("--labdata", default="labdata", metavar="DIR", help=help)
 
 
+def add_preset(p):
+    """``--preset``: the DEM preset (``report`` is the old name of ``r3mm``)."""
+    p.add_argument(
+        "--preset",
+        choices=("r3mm", "fast", "smoke", "report"),
+        default="fast",
+        help="DEM preset: r3mm (the study's 3 mm spheres; 'report' is its old name), "
+        "fast (7 mm, default), smoke (10 mm, tests)",
+    )
+
+
+def add_simulator(p):
+    """``--simulator``: LAMMPS or the analytic stand-in."""
+    p.add_argument(
+        "--simulator",
+        choices=("dem", "standin"),
+        default="dem",
+        help="dem: LAMMPS (default); standin: the analytic stand-in (a demonstration "
+        "with a known answer, not the rig)",
+    )
+
+
 def add_calibration(p, *, workers: int, workers_help: str):
     """The options of a calibration run: ``--points``, ``--preset``, ``--simulator``,
     ``--workers``."""
@@ -33,19 +55,8 @@ def add_calibration(p, *, workers: int, workers_help: str):
         metavar="P1,P2,...",
         help="pressure points [kPa] (default 300,400,500)",
     )
-    p.add_argument(
-        "--preset",
-        choices=("smoke", "fast", "report"),
-        default="fast",
-        help="DEM preset (default fast)",
-    )
-    p.add_argument(
-        "--simulator",
-        choices=("dem", "standin"),
-        default="dem",
-        help="dem: LAMMPS (default); standin: the analytic stand-in (a demonstration "
-        "with a known answer, not the rig)",
-    )
+    add_preset(p)
+    add_simulator(p)
     p.add_argument("--workers", type=int, default=workers, metavar="N", help=workers_help)
 
 

@@ -11,6 +11,8 @@ paddle at the end of the run (snapshot.jpg), the deck and the LAMMPS log."""
 
 from __future__ import annotations
 
+from . import options
+
 HELP = "one LAMMPS run at chosen moisture, mass and pressure (rpm, series.nc, dump, picture)"
 
 
@@ -27,12 +29,7 @@ def add_arguments(p):
         help="air pressure [kPa] whose drive is taken from the calibration "
         "(not needed with --period and --t-stall)",
     )
-    p.add_argument(
-        "--preset",
-        choices=("smoke", "fast", "report"),
-        default="fast",
-        help="DEM preset (default fast)",
-    )
+    options.add_preset(p)
     p.add_argument(
         "--processed",
         default="processed",

@@ -1,7 +1,7 @@
 """Coupled DEM + rigid-body impeller model of the stirring rig, in LAMMPS.
 
 :class:`Simulator` is the LAMMPS implementation of the
-:class:`sandcal.simulation.Simulate` seam; see ``docs/model.md`` for the model,
+:class:`sandcal.seam.Simulate` seam; see ``docs/model.md`` for the model,
 its parameters and the mapping of the study's LIGGGHTS contact model.
 """
 

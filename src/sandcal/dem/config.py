@@ -24,7 +24,9 @@ from ..errors import InputError
 
 log = logging.getLogger(__name__)
 
-PRESETS = ("report", "fast", "smoke")
+PRESETS = ("r3mm", "fast", "smoke")
+#: old preset names, still accepted: ``report`` was the study's 3 mm spheres
+PRESET_ALIASES = {"report": "r3mm"}
 _DEFAULTS_FILE = "defaults.toml"
 
 
@@ -81,6 +83,9 @@ def resolve(preset: str = "fast", config: dict | str | Path | None = None) -> di
     dict
         The resolved configuration with key ``preset`` added.
     """
+    if preset in PRESET_ALIASES:
+        log.warning("preset '%s' is now called '%s'", preset, PRESET_ALIASES[preset])
+        preset = PRESET_ALIASES[preset]
     defaults = load_defaults()
     presets = defaults.pop("presets")
     if preset not in presets:

@@ -1,4 +1,4 @@
-"""The LAMMPS simulator behind the :class:`sandcal.simulation.Simulate` seam.
+"""The LAMMPS simulator behind the :class:`sandcal.seam.Simulate` seam.
 
 ``Simulator(preset, ...)(SimParams) -> SimResult`` fills (or reuses) a settled
 bed, renders ``templates/run.in`` with the run's numbers, runs it with
@@ -24,7 +24,7 @@ import xarray as xr
 from ..io.atomic import write_netcdf_atomic, write_text_atomic
 from ..io.lammps import read_ave_time
 from ..progress import progress
-from ..simulation import SimParams, SimResult
+from ..seam import SimParams, SimResult
 from . import config as cf
 from . import deck, engine
 from .steady import SteadyRule, steady_state, window_stats
@@ -48,7 +48,8 @@ class Simulator:
     Parameters
     ----------
     preset : str
-        ``"report"`` (the study's parameters), ``"fast"`` (coarse spheres, for
+        ``"r3mm"`` (the study's 3 mm spheres; ``"report"`` is its old name),
+        ``"fast"`` (coarse spheres, for
         calibration) or ``"smoke"`` (tiny, for tests).
     config : dict, str, Path or None
         Overrides of ``defaults.toml`` (nested dict or TOML file).
@@ -72,7 +73,7 @@ class Simulator:
         timeout_s: float | None = None,
         bed_cache: str | os.PathLike | None = None,
     ):
-        self.preset = preset
+        self.preset = cf.PRESET_ALIASES.get(preset, preset)
         self.cfg = cf.resolve(preset, config)
         self.workdir = Path(workdir)
         self.mpi_ranks = int(mpi_ranks)

@@ -8,13 +8,13 @@ read.
 
 from __future__ import annotations
 
-import hashlib
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from ..errors import InputError
 from .atomic import write_text_atomic
+from .checksum import sha256_file
 
 #: The stage outputs the report reads, relative to the processed folder.
 STAGE_FILES = {
@@ -41,15 +41,6 @@ class Stages:
     #: per moisture, the calibrated run at the middle point with its series and
     #: snapshot (:func:`sandcal.io.model_runs.find_model_runs`)
     model_runs: list = field(default_factory=list)
-
-
-def sha256_file(path: str | os.PathLike, chunk: int = 1 << 20) -> str:
-    """Hex sha256 of a file's bytes."""
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        while block := f.read(chunk):
-            h.update(block)
-    return h.hexdigest()
 
 
 def _readers():
