@@ -52,4 +52,4 @@ def test_every_variable_of_every_product_has_units_and_long_name(processed):
                 cal[f"{name}_fit_coef"].attrs["units"] == cal[f"{name}_fit_coef_se"].attrs["units"]
             )
         assert "b [s/kPa]" in cal["period_fit_coef"].attrs["units"]
-        assert np.isfinite(cal["report_period"]).all()  # the study's values, from labdata/
+        assert np.isfinite(cal["study_period"]).all()  # the study's values, from labdata/

@@ -179,7 +179,7 @@ def assemble(st: State, wall_s: float, study=None):
         Wall time of the whole calibration [s].
     study : sandcal.io.labdata.Study, optional
         The study's own calibration, stored beside the result for comparison
-        (``report_period``, ``report_ced`` and two attributes); NaN without it.
+        (``study_period``, ``study_ced`` and two attributes); NaN without it.
     """
     import xarray as xr
 
@@ -208,8 +208,8 @@ def assemble(st: State, wall_s: float, study=None):
         **_baseline_periods(st, theta, se, moist, pts, runs),
         "baseline_ref_rpm": np.array([pr.base[p] for p in pts]),
         **table,
-        "report_period": np.array([s_period.get(float(p), np.nan) for p in pts]),
-        "report_ced": np.array([s_ced.get(float(m), np.nan) for m in moist]),
+        "study_period": np.array([s_period.get(float(p), np.nan) for p in pts]),
+        "study_ced": np.array([s_ced.get(float(m), np.nan) for m in moist]),
         **_simulations(recs),
         **_mappings(fits),
     }
@@ -253,7 +253,7 @@ def _attrs(st: State, diff, recs, at_bound, chi, fits, wall_s, study) -> dict:
         "calibration_wall_s": float(wall_s),
         "simulator_identity": json.dumps(st.runner.identity, default=str),
         "stage_coupling": STAGE_COUPLING,
-        "report_rms_difference": study.rms_difference if study else float("nan"),
-        "report_max_abs_difference": study.max_abs_difference if study else float("nan"),
+        "study_rms_difference": study.rms_difference if study else float("nan"),
+        "study_max_abs_difference": study.max_abs_difference if study else float("nan"),
         "settings": json.dumps(st.settings.__dict__),
     }

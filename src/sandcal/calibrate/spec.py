@@ -2,8 +2,8 @@
 ``processed/calibration.nc``: the table that :func:`sandcal.calibrate.result.assemble`
 fills (as ``sandcal/fit/spec.py`` is for ``trendlines.nc``).
 
-Variable names that start with ``report_`` hold the study's own values (its
-Table 8 and Tables 5-7): the file keeps those names for its readers.
+Variable names that start with ``study_`` hold the study's own values (its
+Table 8 and Tables 5-7), for comparison.
 """
 
 from __future__ import annotations
@@ -65,8 +65,8 @@ RESULT: dict[str, Var] = {
         TABLE,
     ),
     "model_sim_key": Var("", "cache key of the simulation behind model_rpm", TABLE),
-    "report_period": Var("s", "period of rotation used in the report (fix move, LIGGGHTS)", PT),
-    "report_ced": Var("J/m^3", "CED used in the report", MO),
+    "study_period": Var("s", "period of rotation used in the report (fix move, LIGGGHTS)", PT),
+    "study_ced": Var("J/m^3", "CED used in the report", MO),
 }
 
 #: Every simulation used, one entry per run along ``sim``.

@@ -30,14 +30,14 @@ def summary(ds: xr.Dataset) -> str:
         lines.append(
             f"{p:12g} {_pm(float(s.period), float(s.period_se), '.4f'):>18}"
             f" {_pm(float(s.t_stall), float(s.t_stall_se), '.3f'):>18}"
-            f" {_study(_study_value(ds, 'report_period', point=p), '.2f'):>14}"
+            f" {_study(_study_value(ds, 'study_period', point=p), '.2f'):>14}"
         )
     lines.append(f"{'moisture [%]':>12} {'CED [J/m^3]':>18} {'study CED':>14}")
     for m in ds["moisture"].values:
         s = ds.sel(moisture=m)
         lines.append(
             f"{m:12g} {_pm(float(s.ced), float(s.ced_se), '.0f'):>18}"
-            f" {_study(_study_value(ds, 'report_ced', moisture=m), '.0f'):>14}"
+            f" {_study(_study_value(ds, 'study_ced', moisture=m), '.0f'):>14}"
         )
     a = ds.attrs
     best = json.loads(a.get("best_mapping", "{}"))
@@ -45,8 +45,8 @@ def summary(ds: xr.Dataset) -> str:
         lines.append(
             "best mappings by AIC: " + ", ".join(f"{k}: {v}" for k, v in best.items() if v)
         )
-    s_rms = float(a.get("report_rms_difference", math.nan))
-    s_max = float(a.get("report_max_abs_difference", math.nan))
+    s_rms = float(a.get("study_rms_difference", math.nan))
+    s_max = float(a.get("study_max_abs_difference", math.nan))
     study = f" (study: RMS {s_rms:g} rpm, max {s_max:g} rpm)" if math.isfinite(s_rms) else ""
     lines.append(
         f"model - experiment over {a['n_points']} points: RMS {a['rms_difference']:.1f} rpm, "

@@ -53,8 +53,8 @@ def plot_period(ds, ax=None):
     if "period_run" in ds:
         for r in ds["run"].values:
             ax.plot(p, ds["period_run"].sel(run=r), "x", label=f"run {int(r)} baseline")
-    if "report_period" in ds and np.any(np.isfinite(ds["report_period"])):
-        ax.plot(p, ds["report_period"], "s", mfc="none", color="tab:red", label="report (fix move)")
+    if "study_period" in ds and np.any(np.isfinite(ds["study_period"])):
+        ax.plot(p, ds["study_period"], "s", mfc="none", color="tab:red", label="report (fix move)")
     x = np.linspace(p.min(), p.max(), 100)
     _curves(ds, "period", x, ax)
     ax.set_xlabel(_label(ds["point"]))
@@ -68,8 +68,8 @@ def plot_ced(ds, ax=None):
     ax = _ax(ax)
     m = ds["moisture"].values
     ax.errorbar(m, ds["ced"], yerr=ds["ced_se"], fmt="o", color="k", capsize=3, label="sandcal")
-    if "report_ced" in ds:
-        ax.plot(m, ds["report_ced"], "s", mfc="none", color="tab:red", label="report")
+    if "study_ced" in ds:
+        ax.plot(m, ds["study_ced"], "s", mfc="none", color="tab:red", label="report")
     x = np.linspace(0, m.max(), 100)
     _curves(ds, "ced", x, ax)
     ax.set_xlabel(_label(ds["moisture"]))

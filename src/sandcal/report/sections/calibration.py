@@ -127,7 +127,7 @@ def _drive_table(cal) -> str:
         row = [
             coord_text(p),
             pm(num(cal, "period", point=p), num(cal, "period_se", point=p)),
-            num(cal, "report_period", point=p),
+            num(cal, "study_period", point=p),
             *[
                 pm(
                     num(cal, "period_run", point=p, run=r),
@@ -162,7 +162,7 @@ def _ced_table(cal) -> str:
         [
             coord_text(m),
             pm(num(cal, "ced", moisture=m), num(cal, "ced_se", moisture=m)),
-            num(cal, "report_ced", moisture=m),
+            num(cal, "study_ced", moisture=m),
         ]
         for m in cal["moisture"].values
     ]
@@ -207,8 +207,8 @@ def _add_model_vs_experiment(mve: Section, cal) -> None:
         mve.add(
             f"<p>Model − experiment over {esc(cal.attrs.get('n_points', '?'))} points: "
             f"RMS <b>{fmt(float(rms))} rpm</b>, max |difference| <b>{fmt(float(mx))} rpm</b> "
-            f"(the study: RMS {fmt(float(cal.attrs.get('report_rms_difference', math.nan)))}"
-            f" rpm, max {fmt(float(cal.attrs.get('report_max_abs_difference', math.nan)))}"
+            f"(the study: RMS {fmt(float(cal.attrs.get('study_rms_difference', math.nan)))}"
+            f" rpm, max {fmt(float(cal.attrs.get('study_max_abs_difference', math.nan)))}"
             " rpm).</p>"
         )
     mve.add(
