@@ -247,11 +247,11 @@ def test_interrupted_ingest_keeps_previous_file(good_nc, capsys, monkeypatch):
     calls = {"n": 0}
     real = rl.parse_tachometer
 
-    def interrupted(data, file="tachometer.csv"):
+    def interrupted(data, file="tachometer.csv", **kw):
         calls["n"] += 1
         if calls["n"] == 2:
             raise KeyboardInterrupt
-        return real(data, file=file)
+        return real(data, file=file, **kw)
 
     monkeypatch.setattr(rl, "parse_tachometer", interrupted)
     rc, _, err = _ingest(GOOD, path.parent, capsys)
@@ -261,3 +261,113 @@ def test_interrupted_ingest_keeps_previous_file(good_nc, capsys, monkeypatch):
     monkeypatch.setattr(rl, "parse_tachometer", real)
     rc, _, _ = _ingest(GOOD, path.parent, capsys)
     assert rc == 0
+
+
+# --------------------------------------------------------------------------
+# lab log format 1.1: files as spreadsheets and instruments write them
+# --------------------------------------------------------------------------
+BOM = b"\xef\xbb\xbf"
+RUN1 = "2020-01-12_mc2_run1"
+
+
+def _set_reading(raw, line, value, session=RUN1):
+    """Write *value* as the RPM of line *line* (1-based) of a tachometer export."""
+    path = raw / session / "tachometer.csv"
+    lines = path.read_text().splitlines()
+    no, date, time, _ = lines[line - 1].split(",")
+    lines[line - 1] = f"{no},{date},{time},{value}"
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
+@pytest.mark.parametrize("crlf", [False, True])
+@pytest.mark.parametrize("fname", rl.SESSION_FILES)
+def test_byte_order_mark_is_accepted(fname, crlf, good_nc, tmp_path, capsys):
+    """A file saved by a spreadsheet starts with a UTF-8 BOM (and may end its
+    lines in CRLF): it ingests to the same values as the plain file."""
+    raw = _copy_good(tmp_path)
+    for session in (RUN1, "2020-01-13_mc2_run2"):
+        path = raw / session / fname
+        data = path.read_bytes()
+        path.write_bytes(BOM + (data.replace(b"\n", b"\r\n") if crlf else data))
+    rc, out, err = _ingest(raw, tmp_path / "out", capsys)
+    assert rc == 0, err
+    a = open_experiments(good_nc[0])
+    b = open_experiments(tmp_path / "out" / "experiments.nc")
+    for name in ("rpm", "reading_time", "pressure_error", "session_date", "ambient_temperature"):
+        xr.testing.assert_identical(a[name], b[name])
+    assert "without a single" not in out
+    # the hash is of the file as it is on disk, BOM included
+    sha = json.loads(b.attrs["source_sha256"])
+    assert sha[f"{RUN1}/{fname}"] == hashlib.sha256((raw / RUN1 / fname).read_bytes()).hexdigest()
+
+
+@pytest.mark.parametrize(
+    "value, rpm_max, ok",
+    [
+        ("99999.0", None, True),  # at the default range: a reading
+        ("100000.0", None, False),  # above it: an error
+        ("1e308", None, False),
+        ("500.0", 500, True),  # a custom range
+        ("500.1", 500, False),
+    ],
+)
+def test_reading_above_rpm_max(value, rpm_max, ok, tmp_path, capsys):
+    raw = _copy_good(tmp_path)
+    tach = _set_reading(raw, 12, value)
+    if rpm_max is not None:
+        toml = raw / RUN1 / "session.toml"
+        toml.write_text(toml.read_text() + f"rpm_max = {rpm_max}\n")
+    out_dir = tmp_path / "out"
+    rc, _, err = _ingest(raw, out_dir, capsys)
+    if ok:
+        assert rc == 0, err
+        ds = open_experiments(out_dir / "experiments.nc")
+        assert float(value) in ds["rpm"].sel(moisture=2.0, run=1).values
+        return
+    assert rc == 2
+    assert "Traceback" not in err
+    assert f"{tach}:12: " in err
+    assert f"rpm_max = {rpm_max or 99999} rpm" in err
+    assert f"({value!r})" in err
+    assert not out_dir.exists() or not list(out_dir.iterdir())  # nothing written
+
+
+def test_bad_rpm_max_is_named(tmp_path, capsys):
+    raw = _copy_good(tmp_path)
+    toml = raw / RUN1 / "session.toml"
+    toml.write_text(toml.read_text() + "rpm_max = -1\n")
+    rc, _, err = _ingest(raw, tmp_path / "out", capsys)
+    assert rc == 2
+    assert f"{toml}:13: 'instruments.rpm_max' must be a positive number (-1)" in err
+
+
+def test_session_without_a_reading_is_warned_about(tmp_path, capsys):
+    """A tachometer export holding only its header ingests, and the summary
+    names the session."""
+    raw = _copy_good(tmp_path)
+    tach = raw / "2020-01-13_mc2_run2" / "tachometer.csv"
+    tach.write_bytes(BOM + b"No.,Date,Time,RPM\r\n")
+    rc, out, err = _ingest(raw, tmp_path / "out", capsys)
+    assert rc == 0, err
+    assert "warning: 1 session(s) without a single valid reading:" in out
+    assert "  2020-01-13_mc2_run2: tachometer.csv holds only its header" in out
+    assert RUN1 + ":" not in out.split("warning:")[1].split("\n", 2)[1]
+    ds = open_experiments(tmp_path / "out" / "experiments.nc")
+    assert ds["rpm"].sel(moisture=2.0, run=2).isnull().all()
+    assert ds["rpm"].sel(moisture=2.0, run=1).notnull().any()
+
+
+def test_session_with_only_early_or_ol_readings_is_warned_about(tmp_path, capsys):
+    raw = _copy_good(tmp_path)
+    tach = raw / RUN1 / "tachometer.csv"
+    lines = tach.read_text().splitlines()
+    tach.write_text("\n".join(lines[:3]) + "\n")  # the two readings before the first step
+    other = raw / "2020-01-13_mc2_run2" / "tachometer.csv"
+    rows = other.read_text().splitlines()
+    other.write_text("\n".join([rows[0]] + [r.rsplit(",", 1)[0] + ",OL" for r in rows[1:]]) + "\n")
+    rc, out, err = _ingest(raw, tmp_path / "out", capsys)
+    assert rc == 0, err
+    assert "warning: 2 session(s) without a single valid reading:" in out
+    assert f"  {RUN1}: all 2 readings are before the first lab-sheet row" in out
+    assert f"  2020-01-13_mc2_run2: all {len(rows) - 1} readings are OL" in out

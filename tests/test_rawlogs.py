@@ -263,3 +263,76 @@ def test_wrong_number_of_fields_or_bytes(parse, data, line, words):
     with pytest.raises(InputError, match=words) as info:
         parse(data, file="f.csv")
     assert info.value.line == line
+
+
+# --------------------------------------------------------------------------
+# revision 1.1: byte-order mark, rpm_max
+# --------------------------------------------------------------------------
+BOM = b"\xef\xbb\xbf"
+
+
+def test_byte_order_mark_in_each_file():
+    toml = (GOOD / "session.toml").read_bytes()
+    assert rl.parse_session_toml((BOM + toml).decode()) == rl.parse_session_toml(toml.decode())
+    for name, parse in (
+        ("regulator.csv", rl.parse_regulator),
+        ("tachometer.csv", rl.parse_tachometer),
+    ):
+        data = (GOOD / name).read_bytes()
+        plain, bom = parse(data), parse(BOM + data.replace(b"\n", b"\r\n"))
+        np.testing.assert_array_equal(plain.time, bom.time)
+        assert len(plain) == len(bom)
+
+
+def test_byte_order_mark_only_at_the_start():
+    data = b"No.,Date,Time,RPM\n" + BOM + b"1,2020/01/12,09:00:00,1.0\n"
+    with pytest.raises(InputError):
+        rl.parse_tachometer(data, file="t.csv")
+
+
+def test_bom_header_error_shows_no_bom():
+    with pytest.raises(InputError, match="header") as info:
+        rl.parse_tachometer(BOM + b"No,Date,Time,rpm\n", file="t.csv")
+    assert info.value.value == "No,Date,Time,rpm"
+
+
+def test_rpm_max():
+    assert rl.parse_session_toml((GOOD / "session.toml").read_text()).rpm_max == 99999.0
+    data = b"No.,Date,Time,RPM\n1,2020/01/12,09:00:00,OL\n2,2020/01/12,09:00:03,1e308\n"
+    with pytest.raises(InputError, match="above the tachometer's range") as info:
+        rl.parse_tachometer(data, file="t.csv")
+    assert (info.value.line, info.value.value) == (3, "1e308")
+    data = b"No.,Date,Time,RPM\r\n1,2020/01/12,09:00:00,250.0\r\n2,2020/01/12,09:00:03,250.1\r\n"
+    assert rl.parse_tachometer(data, rpm_max=250.1).rpm.tolist() == [250.0, 250.1]
+    with pytest.raises(InputError, match=r"rpm_max = 250 rpm") as info:
+        rl.parse_tachometer(data, file="t.csv", rpm_max=250)
+    assert (info.value.line, info.value.value) == (3, "250.1")
+
+
+def test_rpm_max_round_trip():
+    meta = rl.parse_session_toml((GOOD / "session.toml").read_text())
+    assert "rpm_max" not in rl.format_session_toml(meta)  # the default is not written
+    meta.rpm_max = 5000.0
+    assert rl.parse_session_toml(rl.format_session_toml(meta)) == meta
+
+
+def test_read_session_applies_rpm_max(tmp_path):
+    import shutil
+
+    folder = tmp_path / "s"
+    shutil.copytree(GOOD, folder)
+    toml = folder / "session.toml"
+    toml.write_text(toml.read_text() + "rpm_max = 100\n")
+    with pytest.raises(InputError, match="rpm_max = 100 rpm") as info:
+        rl.read_session(folder)
+    assert Path(info.value.file) == folder / "tachometer.csv"
+
+
+def test_folder_name_is_free_text(tmp_path):
+    """Any folder is a session (the name is free text), also one starting with
+    '_'; only hidden folders ('.git', '.ipynb_checkpoints') are skipped."""
+    import shutil
+
+    shutil.copytree(GOOD, tmp_path / "_pilot run")
+    (tmp_path / ".ipynb_checkpoints").mkdir()
+    assert rl.find_sessions(tmp_path) == [tmp_path / "_pilot run"]

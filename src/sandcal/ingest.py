@@ -20,6 +20,9 @@ Rules
   it. Nothing is thrown away.
 * Steps with different masses within a session are the normal case (the mass
   is cumulative); every (mass, pressure) a session ran becomes a cell.
+* A session that adds no valid reading (a tachometer export with only its
+  header, every reading before the first step, or every reading ``OL``) is
+  ingested, and the summary warns about it by folder name.
 """
 
 from __future__ import annotations
@@ -339,6 +342,7 @@ class IngestSummary:
     before_first_step: list[tuple[str, int]] = field(default_factory=list)
     odd_steps: list[tuple[str, float, float, int]] = field(default_factory=list)
     repeated_cells: list[tuple[str, float, float, int]] = field(default_factory=list)
+    empty_sessions: list[tuple[str, str]] = field(default_factory=list)  # (folder, why)
     cells: int = 0
     cells_missing: int = 0
     kept: int = 0
@@ -361,6 +365,14 @@ class IngestSummary:
             )
         for m, p, rows in a.repeated_cells:
             self.repeated_cells.append((name, m, p, rows))
+        if a.n_readings == 0:
+            self.empty_sessions.append((name, f"{rawlogs.TACHOMETER_FILE} holds only its header"))
+        elif a.rpm.size == 0:
+            self.empty_sessions.append(
+                (name, f"all {a.n_readings} readings are before the first lab-sheet row")
+            )
+        elif a.n_overload == a.rpm.size:
+            self.empty_sessions.append((name, f"all {a.rpm.size} readings are OL"))
 
     def lines(self, max_list: int = 10) -> list[str]:
         """The summary as text lines for a person."""
@@ -373,6 +385,11 @@ class IngestSummary:
             f"{self.cells_missing} of {self.cells} values have no reading (NaN)",
             f"steps with other than {self.expected_repeats} readings: {len(self.odd_steps)}",
         ]
+        if self.empty_sessions:
+            out.append(
+                f"warning: {len(self.empty_sessions)} session(s) without a single valid reading:"
+            )
+            out += [f"  {name}: {why}" for name, why in self.empty_sessions]
         for name, m, p, c in self.odd_steps[:max_list]:
             out.append(f"  {name}: {m:g} kg, {p:g} kPa: {c} readings")
         if len(self.odd_steps) > max_list:
@@ -454,7 +471,7 @@ def ingest_folder(
         path = lg.folder / rawlogs.TACHOMETER_FILE
         data = path.read_bytes()
         digest = sha256_bytes(data)
-        readings = rawlogs.parse_tachometer(data, file=path)
+        readings = rawlogs.parse_tachometer(data, file=path, rpm_max=lg.meta.rpm_max)
         del data
         a = assign_readings(lg.steps, readings)
         n_rep = int(a.repeat.max()) if a.repeat.size else 0

@@ -1,4 +1,4 @@
-"""Read and write lab-log session folders (lab log format, version 1).
+"""Read and write lab-log session folders (lab log format, version 1, revision 1.1).
 
 A session folder holds ``session.toml`` (what the operator wrote),
 ``regulator.csv`` (the lab sheet: one row each time the regulator is set) and
@@ -41,6 +41,8 @@ OVERLOAD = "OL"  # the tachometer's "no valid reading"
 
 DEFAULT_PRESSURE_RESOLUTION = 50.0  # [kPa]
 DEFAULT_RPM_RESOLUTION = 0.1  # [1/min]
+DEFAULT_RPM_MAX = 99999.0  # [1/min] the tachometer's display range (format 1.1)
+UTF8_BOM = b"\xef\xbb\xbf"  # a file may start with it (format 1.1); readers ignore it
 
 
 # --------------------------------------------------------------------------
@@ -59,6 +61,7 @@ class SessionMeta:
     notes: str = ""
     pressure_resolution: float = DEFAULT_PRESSURE_RESOLUTION  # [kPa]
     rpm_resolution: float = DEFAULT_RPM_RESOLUTION  # [1/min]
+    rpm_max: float = DEFAULT_RPM_MAX  # [1/min] a reading above it is an error
 
     @property
     def pressure_error(self) -> float:
@@ -148,6 +151,7 @@ def parse_session_toml(text: str, file="session.toml") -> SessionMeta:
         On invalid TOML, a missing required key (``moisture_content``, ``run``,
         ``date``) or a value of the wrong kind.
     """
+    text = text.removeprefix("\ufeff")  # a byte-order mark (format 1.1)
     try:
         doc = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
@@ -215,6 +219,7 @@ def parse_session_toml(text: str, file="session.toml") -> SessionMeta:
     for key, default in (
         ("pressure_resolution", DEFAULT_PRESSURE_RESOLUTION),
         ("rpm_resolution", DEFAULT_RPM_RESOLUTION),
+        ("rpm_max", DEFAULT_RPM_MAX),
     ):
         v = inst.get(key, default)
         if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v) or v <= 0:
@@ -253,8 +258,10 @@ def format_session_toml(meta: SessionMeta) -> str:
         "[instruments]",
         f"pressure_resolution = {_num(meta.pressure_resolution)}      # kPa between readable marks",
         f"rpm_resolution = {_num(meta.rpm_resolution)}          # rpm",
-        "",
     ]
+    if meta.rpm_max != DEFAULT_RPM_MAX:
+        lines.append(f"rpm_max = {_num(meta.rpm_max)}          # rpm, the tachometer's range")
+    lines.append("")
     return "\n".join(lines)
 
 
@@ -278,6 +285,11 @@ def _first_line(data: bytes) -> str:
     end = data.find(b"\n")
     head = data if end < 0 else data[:end]
     return head.decode("utf-8", errors="replace")
+
+
+def _strip_bom(data: bytes) -> bytes:
+    """*data* without a leading UTF-8 byte-order mark (line numbers do not change)."""
+    return data[len(UTF8_BOM) :] if data.startswith(UTF8_BOM) else data
 
 
 def _strip_trailing_blank(data: bytes) -> bytes:
@@ -318,7 +330,7 @@ def parse_regulator(data: bytes, file="regulator.csv") -> Steps:
         On a wrong header, a time that does not parse or is not strictly
         increasing, a mass or pressure that does not parse or is negative.
     """
-    data = _strip_trailing_blank(data)
+    data = _strip_trailing_blank(_strip_bom(data))
     _check_header(_first_line(data), REGULATOR_COLUMNS, file)
     fast = _regulator_fast(data)
     if fast is not None:
@@ -583,18 +595,22 @@ def _clock_words(words: np.ndarray, c: np.ndarray, n_rows: int) -> np.ndarray | 
     return (days[codes] * 86400 + secs) * 1_000_000_000
 
 
-def parse_tachometer(data: bytes, file="tachometer.csv") -> Readings:
+def parse_tachometer(
+    data: bytes, file="tachometer.csv", *, rpm_max: float = DEFAULT_RPM_MAX
+) -> Readings:
     """Parse the bytes of ``tachometer.csv`` into :class:`Readings`.
 
-    ``OL`` becomes NaN; ``0.0`` stays 0.
+    ``OL`` becomes NaN; ``0.0`` stays 0. *rpm_max* is the session's
+    ``[instruments] rpm_max`` [1/min]: a reading above it is an error (a
+    reading equal to it is kept).
 
     Raises
     ------
     InputError
-        On a wrong header, a value that does not parse, or a reading time
-        earlier than the one before it.
+        On a wrong header, a value that does not parse, a reading above
+        *rpm_max*, or a reading time earlier than the one before it.
     """
-    data = _strip_trailing_blank(data)
+    data = _strip_trailing_blank(_strip_bom(data))
     _check_header(_first_line(data), TACHOMETER_COLUMNS, file)
     try:
         df = pd.read_csv(
@@ -615,6 +631,16 @@ def parse_tachometer(data: bytes, file="tachometer.csv") -> Readings:
     rpm = df["RPM"].to_numpy()
     if (rpm < 0).any() or np.isinf(rpm).any():
         _tachometer_find_error(data, file)
+    above = rpm > rpm_max  # NaN (OL) compares False
+    if above.any():
+        i = int(np.argmax(above))
+        row = data.split(b"\n", i + 2)[i + 1].decode("utf-8", errors="replace")
+        raise InputError(
+            f"RPM is above the tachometer's range (rpm_max = {_num(rpm_max)} rpm)",
+            file=file,
+            line=i + 2,
+            value=row.rstrip("\r").rsplit(",", 1)[-1].strip(),
+        )
     t = _fast_clock(data, n)
     if t is None:  # unusual layout: check every row, parse the two text columns with pandas
         _check_rows(data, len(TACHOMETER_COLUMNS), file)
@@ -731,9 +757,7 @@ def find_sessions(raw_dir) -> list[Path]:
     raw_dir = Path(raw_dir)
     if not raw_dir.is_dir():
         raise InputError("not a folder of lab-log sessions", file=raw_dir)
-    folders = sorted(
-        p for p in raw_dir.iterdir() if p.is_dir() and not p.name.startswith((".", "_"))
-    )
+    folders = sorted(p for p in raw_dir.iterdir() if p.is_dir() and not p.name.startswith("."))
     for f in folders:
         for name in SESSION_FILES:
             if not (f / name).is_file():
@@ -779,7 +803,7 @@ def read_session(folder, *, readings: bool = True, display=None) -> SessionLog:
     rd = None
     if readings:
         data, sha[TACHOMETER_FILE] = _read(folder / TACHOMETER_FILE)
-        rd = parse_tachometer(data, file=shown / TACHOMETER_FILE)
+        rd = parse_tachometer(data, file=shown / TACHOMETER_FILE, rpm_max=meta.rpm_max)
     return SessionLog(folder=folder, meta=meta, steps=steps, readings=rd, sha256=sha)
 
 
