@@ -169,11 +169,11 @@ def test_absurd_time_step_fails_with_a_reason(tmp_path, beds):
     assert res.log_tail and np.isnan(res.rpm)
 
 
-def test_timeout_fails_and_does_not_leave_a_bed(tmp_path):
+def test_timeout_is_interrupted_and_does_not_leave_a_bed(tmp_path):
     sim = Simulator("smoke", workdir=tmp_path, timeout_s=0.01)
     p = SimParams(mass=3.0, ced=0.0, period=0.2, t_stall=3.0)
-    res = sim(p)
-    assert res.status == "failed" and "timed out" in res.reason
+    res = sim(p)  # the fill times out: stopped from outside, not a failure of the model
+    assert res.status == "interrupted" and "timed out" in res.reason
     assert not sim._bed_path(p).exists()
 
 

@@ -45,9 +45,10 @@ def main(argv=None) -> int:
     except SandcalError as exc:
         print(f"sandcal {args.command}: error: {exc}", file=sys.stderr)
         return exc.exit_code
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as exc:
+        detail = f" ({exc})" if str(exc) else ""
         print(
-            f"\nsandcal {args.command}: interrupted; finished work is kept, "
+            f"\nsandcal {args.command}: interrupted{detail}; finished work is kept, "
             "run the same command again to resume",
             file=sys.stderr,
         )

@@ -3,6 +3,8 @@
 * :class:`InputError` -> exit 2: bad usage or bad input. The message names the
   file, the line and the offending value: ``file:line: what is wrong (value)``.
 * :class:`WorkError` -> exit 1: the input was fine but the work failed.
+* :class:`Interrupted` -> exit 130, like Ctrl-C: the work was stopped from
+  outside and resumes when the command is run again.
 """
 
 from __future__ import annotations
@@ -43,3 +45,9 @@ class WorkError(SandcalError):
     """The work itself failed (a simulation crashed, a fit diverged...)."""
 
     exit_code = 1
+
+
+class Interrupted(KeyboardInterrupt):
+    """Work stopped from outside (a LAMMPS process killed, a timeout, a lost Dask
+    worker). Handled like Ctrl-C: finished work is kept, exit 130, and running
+    the same command again resumes. The message says what was stopped."""

@@ -28,7 +28,8 @@ class SimParams:
     seed : int
         Random seed of the bed filling (seed replicates measure DEM noise).
     dt_scale : float
-        Multiplier on the preset's time step (a failed run is retried at 0.5).
+        Multiplier on the preset's time step (a failed run is retried at 0.5;
+        an interrupted one is not).
     bulk_density : float
         Bulk density of the sand in the drum [kg/m^3] (per moisture content:
         moist sand bulks); it sets the bed height ``m / (rho_bulk pi R^2)``.
@@ -51,10 +52,22 @@ class SimParams:
 class SimResult:
     """Steady state of one simulation.
 
-    ``status`` is ``"ok"`` or ``"failed"``; a failed result has a ``reason`` and
-    ``log_tail`` and NaN numbers. ``rpm`` is the steady mean shaft speed [1/min]
-    with standard error ``rpm_se``; ``sand_torque`` [N m] is the mean resistance
-    torque of the sand on the impeller (positive when it opposes rotation).
+    ``status`` is ``"ok"``, ``"failed"`` or ``"interrupted"``; a failed or
+    interrupted result has a ``reason`` and ``log_tail`` and NaN numbers.
+
+    * ``"failed"``: the model itself failed (lost atoms, NaN, a LAMMPS error,
+      over-speed). It is a result: the run cache keeps it and the calibration
+      retries it once at half the time step. A run without a steady state by
+      ``t_max`` is a result of the model too (``"ok"`` with ``steady`` False).
+    * ``"interrupted"``: the run was stopped from outside before it could end
+      (its LAMMPS process killed by SIGKILL, SIGTERM, SIGINT or SIGHUP, the
+      wall-clock limit of the call, a lost worker of a Dask cluster). It says
+      nothing about the model: it is never cached nor retried at a smaller
+      time step, and the next call runs it again as it was.
+
+    ``rpm`` is the steady mean shaft speed [1/min] with standard error
+    ``rpm_se``; ``sand_torque`` [N m] is the mean resistance torque of the sand
+    on the impeller (positive when it opposes rotation).
     """
 
     status: str
@@ -76,6 +89,11 @@ class SimResult:
     @property
     def ok(self) -> bool:
         return self.status == "ok"
+
+    @property
+    def interrupted(self) -> bool:
+        """Stopped from outside: no result of the model (see the class notes)."""
+        return self.status == "interrupted"
 
     def as_dict(self) -> dict:
         return asdict(self)

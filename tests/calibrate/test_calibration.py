@@ -337,3 +337,98 @@ def test_moist_sand_faster_than_dry_model_is_flagged_at_the_lower_bound(targets)
     assert "ced 2 % (lower bound)" in flagged
     # the 4 % estimate is untouched by the flag and keeps its error
     assert float(out.ced_se.sel(moisture=4.0)) > 0
+
+
+# --------------------------------------------------------------------------
+# an interrupted run is not a failed run
+# --------------------------------------------------------------------------
+class Interrupting(Counting):
+    """Stops the first run that *hit* selects from outside, once."""
+
+    def __init__(self, sim, hit):
+        super().__init__(sim)
+        self.hit, self.done, self.seen = hit, False, []
+
+    def __call__(self, p):
+        self.seen.append(p)
+        if not self.done and self.hit(p):
+            self.done = True
+            return SimResult("interrupted", reason="run: LAMMPS stopped from outside by SIGKILL")
+        return super().__call__(p)
+
+
+@pytest.mark.parametrize("workers", [1, 3])
+def test_interrupted_run_stops_cleanly_and_is_run_again(tmp_path, targets, workers):
+    from sandcal.errors import Interrupted
+
+    cache = RunCache(tmp_path / "runs")
+    sim = Interrupting(SIM, lambda p: p.mass == 10.0)
+    with pytest.raises(Interrupted, match="stopped from outside.*SIGKILL") as info:
+        calibrate(targets, sim, cache=cache, workers=workers)
+    assert isinstance(info.value, KeyboardInterrupt)  # resumable, like Ctrl-C
+    hit = next(p for p in sim.seen if p.mass == 10.0)
+    assert run_key(hit, SIM.identity()) not in RunCache(tmp_path / "runs")  # not cached
+    assert all(p.dt_scale == 1.0 for p in sim.seen)  # not retried at a smaller step
+    # the runs that finished are cached and not repeated; the interrupted one is
+    calls = []
+
+    class Recorder(Counting):
+        def __call__(self, p):
+            calls.append(p)
+            return super().__call__(p)
+
+    res = calibrate(targets, Recorder(SIM), cache=RunCache(tmp_path / "runs"), workers=workers)
+    assert hit in calls and hit.dt_scale == 1.0
+    finished = [p for p in sim.seen if p != hit]
+    assert not set(finished) & set(calls)
+    assert json.loads(res.attrs["failed_runs"]) == []
+    assert "interrupted" not in set(res.sim_status.values)
+    ref = calibrate(targets, SIM)
+    np.testing.assert_allclose(res.t_stall.values, ref.t_stall.values)
+    np.testing.assert_allclose(res.ced.values, ref.ced.values)
+
+
+def test_lost_executor_future_is_an_interrupted_run(tmp_path, targets):
+    """A Dask worker lost while it ran a simulation: the future raises (for
+    Dask, KilledWorker); the run is interrupted, not failed."""
+    from concurrent.futures import Future, ThreadPoolExecutor
+
+    from sandcal.errors import Interrupted
+
+    class KilledWorker(Exception):
+        pass
+
+    class LosingExecutor(ThreadPoolExecutor):
+        lost = []
+
+        def submit(self, fn, sim, params):
+            if params.mass == 12.5 and not self.lost:
+                self.lost.append(params)
+                fut = Future()
+                fut.set_exception(KilledWorker("worker tcp://10.0.0.7:4242 died"))
+                return fut
+            return super().submit(fn, sim, params)
+
+    pool = LosingExecutor(max_workers=2)
+
+    class Client:
+        def get_executor(self, pure=False):
+            return pool
+
+    cache = tmp_path / "runs"
+    try:
+        with pytest.raises(Interrupted, match="KilledWorker: worker tcp"):
+            calibrate(targets, SIM, cache=cache, client=Client())
+    finally:
+        pool.shutdown()
+    (lost,) = LosingExecutor.lost
+    assert not RunCache(cache).get(run_key(lost, SIM.identity()))
+    res = calibrate(targets, SIM, cache=cache)
+    assert json.loads(res.attrs["failed_runs"]) == []
+
+
+def test_interrupted_result_is_never_cached(tmp_path):
+    cache = RunCache(tmp_path)
+    p = SimParams(10.0, 0.0, 0.2, 3.0)
+    cache.put("k", p, {}, SimResult("interrupted", reason="SIGTERM"))
+    assert cache.get("k") is None and len(cache) == 0

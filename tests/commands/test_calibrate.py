@@ -116,3 +116,35 @@ def test_open_calibration_rejects_foreign_files(tmp_path):
     xr.Dataset({"x": ("a", [1.0])}).to_netcdf(tmp_path / "other.nc")
     with pytest.raises(InputError, match="not a sandcal calibration"):
         open_calibration(tmp_path / "other.nc")
+
+
+def test_interrupted_run_is_exit_130_and_the_next_call_runs_it(fake_fit, capsys, monkeypatch):
+    """A run stopped from outside: exit 130 with what was stopped, nothing
+    written but the runs that finished; the same command then completes."""
+    import json
+
+    import sandcal.standin
+    from sandcal.seam import SimResult
+
+    class Preempted(StandIn):
+        def __call__(self, p):
+            if p.mass == 10.0:
+                return SimResult(
+                    "interrupted", reason="run: LAMMPS stopped from outside by SIGTERM"
+                )
+            return super().__call__(p)
+
+    argv = ["calibrate", "--processed", str(fake_fit), "--simulator", "standin", "--no-figures"]
+    monkeypatch.setattr(sandcal.standin, "StandIn", Preempted)
+    assert main(argv) == 130
+    err = capsys.readouterr().err
+    assert "interrupted (1 run(s) stopped from outside" in err and "SIGTERM" in err
+    assert "run the same command again to resume" in err and "Traceback" not in err
+    assert not (fake_fit / "calibration.nc").exists()
+    n_cached = len(list((fake_fit / "cache" / "runs").glob("*.json")))
+    monkeypatch.setattr(sandcal.standin, "StandIn", StandIn)
+    assert main(argv) == 0
+    ds = xr.open_dataset(fake_fit / "calibration.nc")
+    assert json.loads(ds.attrs["failed_runs"]) == []
+    assert ds.attrs["n_simulations_cached"] == n_cached
+    ds.close()

@@ -6,6 +6,11 @@ A run is keyed by the SHA-256 of its inputs: every field of
 (preset, geometry, engine version...). Each result is written atomically to
 ``<root>/<key>.json`` as soon as the run finishes, so a calibration that is
 interrupted, re-run or extended repeats no finished run.
+
+Only results are kept: ``"ok"`` runs and the model's own failures. An
+*interrupted* run (stopped from outside, see :class:`~sandcal.seam.SimResult`)
+is never stored nor retried; the calibration stops (:class:`~sandcal.errors.Interrupted`)
+and the next call runs it again.
 """
 
 from __future__ import annotations
@@ -20,6 +25,7 @@ from dataclasses import dataclass, field, replace
 from datetime import UTC, datetime
 from pathlib import Path
 
+from ..errors import Interrupted
 from ..io.atomic import write_text_atomic
 from ..io.checksum import sha256_json
 from ..seam import SimParams, SimResult
@@ -89,11 +95,19 @@ class RunCache:
         except (ValueError, KeyError, TypeError) as exc:  # a torn or foreign file
             log.warning("ignoring unreadable cache entry %s (%s)", path, exc)
             return None
+        if res.interrupted:  # not a result (never written by put(); be safe)
+            return None
         self._mem[key] = res
         return res
 
     def put(self, key: str, params: SimParams, identity: dict, result: SimResult) -> None:
-        """Store *result* under *key* (atomically, when on disk)."""
+        """Store *result* under *key* (atomically, when on disk).
+
+        An interrupted result is not a result of the model and is not stored.
+        """
+        if result.interrupted:
+            log.debug("not caching interrupted run %s (%s)", key, result.reason)
+            return
         self._mem[key] = result
         if self.root is None:
             return
@@ -166,6 +180,7 @@ class Runner:
         self.client = client
         self.max_runs = max_runs
         self.records: dict[str, Record] = {}
+        self.interrupted: list[Record] = []  # stopped from outside: neither cached nor retried
         self.n_new = 0
         self.wall_s = 0.0
 
@@ -181,7 +196,9 @@ class Runner:
     def run(self, requests: list[tuple[SimParams, set, str]], desc="simulations") -> list[Record]:
         """Run (or fetch from the cache) every request; return their records.
 
-        A failed run is retried once with half the time step.
+        A failed run is retried once with half the time step. A run stopped
+        from outside (``"interrupted"``) is not a result: no new run starts,
+        those under way finish and are cached, and :class:`Interrupted` is raised.
         """
         from ..progress import progress
 
@@ -226,6 +243,12 @@ class Runner:
         finally:
             bar.close()
             self.wall_s += time.perf_counter() - t0
+        if self.interrupted:
+            rec = self.interrupted[0]
+            raise Interrupted(
+                f"{len(self.interrupted)} run(s) stopped from outside, the first "
+                f"at mass {rec.params.mass:g} kg: {rec.result.reason}"
+            )
         return out
 
     def _cached_retry(self, rec: Record, todo: list) -> list[Record]:
@@ -254,6 +277,11 @@ class Runner:
 
     def _finish(self, rec: Record, res: SimResult, bar) -> Record | None:
         rec.result = res
+        if res.interrupted:  # not a result of the model: not cached, not retried
+            log.warning("run interrupted (%s): %s", res.reason, rec.params)
+            self.interrupted.append(rec)
+            bar.update(1)
+            return None
         self.cache.put(rec.key, rec.params, self.identity, res)
         self.records[rec.key] = rec
         self.n_new += 1
@@ -287,6 +315,8 @@ class Runner:
                 res = self._call(rec.params)
                 retry = self._finish(rec, res, bar)
                 yield rec
+                if self.interrupted:
+                    return
                 if retry is not None:
                     queue.insert(0, retry)
             return
@@ -304,8 +334,16 @@ class Runner:
                 done, _ = wait(list(pending), return_when=FIRST_COMPLETED)
                 for fut in done:
                     rec = pending.pop(fut)
-                    retry = self._finish(rec, fut.result(), bar)
+                    try:
+                        res = fut.result()
+                    except Exception as exc:  # noqa: BLE001 - the executor lost the run
+                        res = SimResult("interrupted", reason=f"{type(exc).__name__}: {exc}")
+                    retry = self._finish(rec, res, bar)
                     yield rec
+                    if self.interrupted:  # start nothing new; the runs under way finish
+                        for f in [f for f in pending if own and f.cancel()]:
+                            del pending[f]
+                        continue
                     if retry is not None:
                         pending[pool.submit(_safe_call, self.sim, retry.params)] = retry
         except BaseException:

@@ -111,15 +111,52 @@ def lammps_version() -> str:
     return m.group(1).strip() if m else "unknown"
 
 
+#: Signals that stop a run from outside (Ctrl-C, a job scheduler, the out-of-memory
+#: killer, a closed terminal): a run they end is interrupted, not failed.
+OUTSIDE_SIGNALS = frozenset({signal.SIGINT, signal.SIGTERM, signal.SIGKILL, signal.SIGHUP})
+
+# mpich's mpirun (hydra) reports a rank killed by signal n with this line and
+# exits with status n itself (not 128 + n)
+_HYDRA_SIGNAL_RE = re.compile(r"TERMINATED WITH THE EXIT STRING: .*\(signal (\d+)\)")
+
+
+def ended_by_signal(returncode: int | None, tail) -> int | None:
+    """The signal that ended a LAMMPS subprocess, or None.
+
+    Measured with the wheels' ``mpirun``: when its ``lmp`` child is killed by
+    signal n (SIGKILL, SIGTERM, SIGINT), mpirun exits with status n and prints
+    ``YOUR APPLICATION TERMINATED WITH THE EXIT STRING: Killed (signal 9)``;
+    when mpirun itself is killed by SIGKILL the status is -9. A status of
+    128 + n (a shell in between) is read as signal n too.
+    """
+    if returncode is None or returncode == 0:
+        return None
+    if returncode < 0:
+        return -returncode
+    for line in reversed(list(tail)):
+        m = _HYDRA_SIGNAL_RE.search(line)
+        if m:
+            return int(m.group(1))
+    if returncode - 128 in OUTSIDE_SIGNALS:
+        return returncode - 128
+    return None
+
+
 @dataclass
 class Completed:
-    """What came back from one LAMMPS subprocess."""
+    """What came back from one LAMMPS subprocess.
+
+    ``interrupted`` is True when the run was stopped from outside rather than
+    ending by itself: it ran past ``timeout_s``, or a signal of
+    :data:`OUTSIDE_SIGNALS` ended it (``signal``).
+    """
 
     returncode: int | None
     wall_s: float
     timed_out: bool
     interrupted: bool = False
     tail: list[str] = field(default_factory=list)
+    signal: int | None = None
 
 
 _STEP_RE = re.compile(r"^\s*(\d+)\s+[-+0-9.eEnaif]")
@@ -155,7 +192,8 @@ def run_lammps(
     Returns
     -------
     Completed
-        Never raises for a failing LAMMPS; a Ctrl-C kills the run and re-raises.
+        Never raises for a failing or interrupted LAMMPS; a Ctrl-C kills the run
+        and re-raises.
     """
     tail: deque[str] = deque(maxlen=tail_lines)
     t0 = time.perf_counter()
@@ -196,11 +234,14 @@ def run_lammps(
         timer.cancel()
         if proc.stdout is not None:
             proc.stdout.close()
+    sig = ended_by_signal(proc.returncode, tail)
     return Completed(
         returncode=proc.returncode,
         wall_s=time.perf_counter() - t0,
         timed_out=timed_out.is_set(),
+        interrupted=timed_out.is_set() or sig in OUTSIDE_SIGNALS,
         tail=list(tail),
+        signal=sig,
     )
 
 

@@ -15,6 +15,7 @@ import json
 import logging
 import math
 import os
+import signal
 import time
 from pathlib import Path
 
@@ -252,7 +253,9 @@ class Simulator:
         if done.timed_out or done.returncode != 0 or "SANDCAL_FILL_DONE" not in text:
             with contextlib.suppress(FileNotFoundError):
                 tmp.unlink()
-            raise _FillFailed(_reason(done, text, "fill"), "\n".join(done.tail[-40:]))
+            raise _FillFailed(
+                _reason(done, text, "fill"), "\n".join(done.tail[-40:]), done.interrupted
+            )
         meta = {
             "n_sand": n_sand,
             "mass": n_sand * cf.particle_mass(c, params.bulk_density),
@@ -340,7 +343,8 @@ class Simulator:
         try:
             bed, meta = self.ensure_bed(params)
         except _FillFailed as exc:
-            return SimResult(status="failed", reason=exc.reason, log_tail=exc.tail)
+            status = "interrupted" if exc.interrupted else "failed"
+            return SimResult(status=status, reason=exc.reason, log_tail=exc.tail)
 
         values = self.run_values(params)
         values["bed_file"] = str(bed.resolve())
@@ -389,6 +393,8 @@ class Simulator:
         logtext = _read(rundir / "log.lammps")
         tail = "\n".join(done.tail[-40:])
         base = {"n_atoms": n_atoms, "log_tail": tail}
+        if done.interrupted:  # stopped from outside: not a result of the model
+            return SimResult(status="interrupted", reason=_reason(done, logtext, "run"), **base)
         if done.timed_out or done.returncode != 0 or "SANDCAL_RUN_DONE" not in logtext:
             return SimResult(status="failed", reason=_reason(done, logtext, "run"), **base)
         names, data = read_ave_time(rundir / "series.dat")
@@ -487,12 +493,15 @@ def series_dataset(names: list[str], data: np.ndarray, dt: float) -> xr.Dataset:
 
 
 class _FillFailed(Exception):
-    def __init__(self, reason: str, tail: str):
+    def __init__(self, reason: str, tail: str, interrupted: bool = False):
         super().__init__(reason)
-        self.reason, self.tail = reason, tail
+        self.reason, self.tail, self.interrupted = reason, tail, interrupted
 
 
 def _reason(done: engine.Completed, text: str, what: str) -> str:
+    if done.interrupted and not done.timed_out:
+        name = signal.Signals(done.signal).name
+        return f"{what}: LAMMPS stopped from outside by {name} (mpirun status {done.returncode})"
     for line in text.splitlines():
         if "SANDCAL_ERROR" in line and not line.lstrip().startswith(("print", "if", '"')):
             return line.split("SANDCAL_ERROR", 1)[1].strip()
