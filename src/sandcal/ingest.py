@@ -290,7 +290,7 @@ def provenance(logs: list[SessionLog], *, command: str, names=None) -> dict[str,
         "command": command,
         "created": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
         "source_sha256": json.dumps(sha, sort_keys=True),
-        "lab_log_format": "1",
+        "lab_log_format": "1.1",
     }
 
 
