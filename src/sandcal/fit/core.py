@@ -122,6 +122,43 @@ def fit_trendlines(
     Baseline correction: ``rpm - B_run(p) + B_ref(p)``, ``B_run`` the run's
     mass-0 line, ``B_ref`` the mean of all valid mass-0 lines.
     """
+    ds, x, y, i0, pressure_error = _experiment_arrays(ds)
+    masses = ds[schema.MASS].values.astype(float)
+    steps = _regimes(x, y, masses, i0, pressure_error, free_k=free_k, min_points=min_points)
+    ols, york, session = _lines(x, y, steps, pressure_error, min_points=min_points)
+    status = _line_status(ols, york, steps, min_points=min_points)
+    okl = status == S.OK
+    r2_low = okl & (ols["r2"] < r2_min)
+    base = _baselines(x, ols, okl, i0)
+    fitted = ols["intercept"][..., None] + ols["slope"][..., None] * x  # (M, A, R, P)
+    fitted_c = base["ia"][..., None] + base["sb"][..., None] * x
+    data = {
+        **_line_vars(ols, york, status, r2_low, confidence),
+        **_step_vars(y, steps, session, base),
+        **_corrected_vars(ols, base, fitted, fitted_c),
+        **_pooled_vars(ols, base, fitted, fitted_c),
+        **_baseline_vars(base),
+    }
+    coords = {d: ds[d] for d in schema.EXPERIMENT_DIMS}
+    out = xr.Dataset(data, coords=coords).transpose(*schema.EXPERIMENT_DIMS)
+    # carry the session metadata along
+    for name in ("pressure_error", "session_date", "ambient_temperature", "source_folder"):
+        if name in ds:
+            out[name] = ds[name]
+    settings = dict(r2_min=r2_min, free_k=free_k, min_points=min_points, confidence=confidence)
+    _annotate(out, baseline_runs=base["nB"], **settings)
+    n_ok = int(okl.sum())
+    log.info("fitted %d of %d lines (%d below R2 %.3f)", n_ok, okl.size, int(r2_low.sum()), r2_min)
+    return out
+
+
+def _experiment_arrays(ds: xr.Dataset):
+    """Check *ds* and take out its arrays, sorted by pressure.
+
+    Returns ``(ds, x, y, i0, pressure_error)``: pressures ``x`` (P,) [kPa],
+    readings ``y`` (M, A, R, P, repeat) [1/min], the index ``i0`` of mass 0 and
+    ``pressure_error`` (M, R) [kPa] (zeros, with a warning, when *ds* has none).
+    """
     if "rpm" not in ds.variables:
         raise InputError("no variable 'rpm' in the experiments dataset")
     for d in schema.EXPERIMENT_DIMS:
@@ -149,7 +186,18 @@ def fit_trendlines(
     else:
         log.warning("no pressure_error in the dataset: the York fit takes the pressure as exact")
         pressure_error = np.zeros((M, R))
+    return ds, x, y, i0, pressure_error
 
+
+def _regimes(x, y, masses, i0, pressure_error, *, free_k, min_points) -> dict:
+    """The regime of every step (M, A, R, P), against the run's own initial-state line.
+
+    Returns a dict of the step masks (``stalled``, ``turning``, ``free``,
+    ``contact``, ``initial``), ``turn_read`` (the non-zero readings of turning
+    steps), ``nfin`` (finite readings per step), ``st_turn`` (step statistics of
+    the turning readings), ``tol`` (the free-rotation tolerance [1/min]) and
+    ``regime`` (the :data:`sandcal.fit.spec.REGIME_MEANINGS` codes).
+    """
     # --- step classes that need no line -----------------------------------
     fin = np.isfinite(y)
     nfin = fin.sum(-1)
@@ -190,9 +238,28 @@ def fit_trendlines(
     regime[free] = S.FREE
     regime[contact] = S.CONTACT
     regime[initial] = S.INITIAL
+    return {
+        "nfin": nfin,
+        "stalled": stalled,
+        "turning": turning,
+        "turn_read": turn_read,
+        "st_turn": st_turn,
+        "tol": tol,
+        "free": free,
+        "contact": contact,
+        "initial": initial,
+        "regime": regime,
+    }
 
-    # --- the lines ---------------------------------------------------------
-    use = turn_read & (contact | initial)[..., None]
+
+def _lines(x, y, steps: dict, pressure_error, *, min_points):
+    """OLS and York lines on the contact (mass > 0) or initial-state (mass 0) readings.
+
+    Returns ``(ols, york, session)``; *session* holds the (M, R) pressure sd
+    of the gauge (``pressure_sd``) and the one pooled from the step scatter
+    (``pressure_sd_fit``) [kPa].
+    """
+    use = steps["turn_read"] & (steps["contact"] | steps["initial"])[..., None]
     st = step_stats(y, use)
     pressure_sd = gauge.pressure_sd(pressure_error)  # (M, R)
     ols = ols_lines(x, st, min_steps=min_points)
@@ -207,10 +274,16 @@ def fit_trendlines(
     k2 = np.fmax(york["chi2_reduced"], chi2_s[:, None, :])
     for v in ("var_intercept", "var_slope", "cov"):
         york[v] = york[v + "_model"] * k2
+    return ols, york, {"pressure_sd": pressure_sd, "pressure_sd_fit": sp_fit}
 
-    status = np.full((M, A, R), S.OK, np.int8)
+
+def _line_status(ols: dict, york: dict, steps: dict, *, min_points) -> np.ndarray:
+    """The status code of every line (M, A, R); sets the float results of
+    *ols* and *york* to NaN, in place, wherever it is not ``OK``."""
+    nfin, turning, free = steps["nfin"], steps["turning"], steps["free"]
+    status = np.full(ols["slope"].shape, S.OK, np.int8)
     has_data = nfin.sum(-1) > 0
-    n_contact_steps = (contact | initial).sum(-1)
+    n_contact_steps = (steps["contact"] | steps["initial"]).sum(-1)
     status[ols["n_steps"] < min_points] = S.TOO_FEW
     status[(n_contact_steps == 0) & free.any(-1)] = S.FREE_LINE
     status[(n_contact_steps == 0) & ~turning.any(-1) & has_data] = S.STALLED_LINE
@@ -221,16 +294,15 @@ def fit_trendlines(
         for k, v in d.items():
             if isinstance(v, np.ndarray) and v.dtype.kind == "f" and v.shape == okl.shape:
                 d[k] = np.where(okl, v, np.nan)
-    r2_low = okl & (ols["r2"] < r2_min)
+    return status
 
-    from scipy import stats
 
-    with np.errstate(invalid="ignore"):
-        tq = stats.t.ppf(0.5 + confidence / 2.0, np.where(ols["dof"] > 0, ols["dof"], np.nan))
-    se_a = np.sqrt(ols["var_intercept"])
-    se_b = np.sqrt(ols["var_slope"])
+def _baselines(x, ols: dict, okl, i0) -> dict:
+    """Each run's mass-0 line, their mean (the reference) and the corrected lines.
 
-    # --- baselines and the reference -------------------------------------------
+    Corrected line ``c = L - B_run + B_ref``; its variance counts ``B_run``
+    inside ``B_ref``. At mass 0 the corrected line is the reference itself.
+    """
     bvalid = okl[:, i0]  # (M, R)
     nB = int(bvalid.sum())
     if nB == 0:
@@ -267,37 +339,46 @@ def fit_trendlines(
     var_ia[:, i0] = np.where(okl[:, i0], ref_va, np.nan)
     var_sb[:, i0] = np.where(okl[:, i0], ref_vb, np.nan)
     cov_c[:, i0] = np.where(okl[:, i0], ref_cv, np.nan)
+    return {
+        "bvalid": bvalid,
+        "nB": nB,
+        "ba": ba,
+        "bb": bb,
+        "bva": bva,
+        "bvb": bvb,
+        "bcv": bcv,
+        "ref_a": ref_a,
+        "ref_b": ref_b,
+        "ref_va": ref_va,
+        "ref_vb": ref_vb,
+        "ref_cv": ref_cv,
+        "Bfit": Bfit,
+        "Bref": Bref,
+        "ia": ia,
+        "sb": sb,
+        "var_ia": var_ia,
+        "var_sb": var_sb,
+        "cov_c": cov_c,
+    }
 
-    fitted = ols["intercept"][..., None] + ols["slope"][..., None] * x  # (M, A, R, P)
-    fitted_c = ia[..., None] + sb[..., None] * x
 
-    # per-reading corrections (a stalled reading stays 0)
-    shift = (Bref - Bfit)[:, None, :, :, None]  # (M, 1, R, P, 1)
-    rpm_corr = np.where(y == 0, 0.0, y + shift)
-    rpm_drop = Bfit[:, None, :, :, None] - y
+_DIMS_B = (schema.MOISTURE, schema.RUN)
+_DIMS_STEP = (schema.MOISTURE, schema.MASS, schema.RUN, schema.PRESSURE)
+_DIMS_READ = (schema.MOISTURE, schema.MASS, schema.RUN, schema.PRESSURE, schema.REPEAT)
+_DIMS_P = (schema.MOISTURE, schema.MASS, schema.PRESSURE)
+_DIMS_MA = (schema.MOISTURE, schema.MASS)
 
-    # pooled over runs
-    p_a = _nanmean(ols["intercept"], -1)
-    p_b = _nanmean(ols["slope"], -1)
-    p_n = np.isfinite(ols["slope"]).sum(-1)
-    p_rpm = _nanmean(fitted, 2)
-    p_rpm_sd = _nansd(fitted, 2)
-    p_ac = _nanmean(ia, -1)
-    p_bc = _nanmean(sb, -1)
-    p_rpm_c = _nanmean(fitted_c, 2)
-    p_rpm_c_sd = _nansd(fitted_c, 2)
 
-    Bv = np.where(bvalid[..., None], Bfit, np.nan)
-    Bflat = Bv.reshape(-1, P)
+def _line_vars(ols: dict, york: dict, status, r2_low, confidence) -> dict:
+    """The variables of each line (moisture, mass, run): OLS, its intervals, York."""
+    from scipy import stats
 
+    with np.errstate(invalid="ignore"):
+        tq = stats.t.ppf(0.5 + confidence / 2.0, np.where(ols["dof"] > 0, ols["dof"], np.nan))
+    se_a = np.sqrt(ols["var_intercept"])
+    se_b = np.sqrt(ols["var_slope"])
     dims_l = LINE_DIMS
-    dims_b = (schema.MOISTURE, schema.RUN)
-    dims_step = (schema.MOISTURE, schema.MASS, schema.RUN, schema.PRESSURE)
-    dims_read = (schema.MOISTURE, schema.MASS, schema.RUN, schema.PRESSURE, schema.REPEAT)
-    dims_lp = (schema.MOISTURE, schema.MASS, schema.RUN, schema.PRESSURE)
-    dims_p = (schema.MOISTURE, schema.MASS, schema.PRESSURE)
-
-    data = {
+    return {
         "slope": (dims_l, ols["slope"]),
         "intercept": (dims_l, ols["intercept"]),
         "r2": (dims_l, ols["r2"]),
@@ -326,59 +407,90 @@ def fit_trendlines(
         "odr_slope_intercept_cov": (dims_l, york["cov"]),
         "odr_chi2_reduced": (dims_l, york["chi2_reduced"]),
         "odr_converged": (dims_l, york["converged"].astype(np.int8)),
-        "pressure_sd": (dims_b, pressure_sd),
-        "pressure_sd_fit": (dims_b, sp_fit),
-        "regime": (dims_step, regime),
-        "step_mean_rpm": (dims_step, st_turn.mean),
-        "free_tolerance": (dims_step, tol),
-        "rpm": (dims_read, y),
-        "rpm_corrected": (dims_read, rpm_corr),
-        "rpm_drop": (dims_read, rpm_drop),
-        "fitted_rpm": (dims_lp, fitted),
-        "fitted_rpm_corrected": (dims_lp, fitted_c),
-        "intercept_corrected": (dims_l, ia),
-        "slope_corrected": (dims_l, sb),
-        "intercept_corrected_se": (dims_l, np.sqrt(var_ia)),
-        "slope_corrected_se": (dims_l, np.sqrt(var_sb)),
-        "slope_intercept_corrected_cov": (dims_l, cov_c),
-        "drop_intercept": (dims_l, ba[:, None, :] - ols["intercept"]),
-        "drop_slope": (dims_l, bb[:, None, :] - ols["slope"]),
-        "pooled_intercept": ((schema.MOISTURE, schema.MASS), p_a),
-        "pooled_slope": ((schema.MOISTURE, schema.MASS), p_b),
-        "pooled_intercept_sd": ((schema.MOISTURE, schema.MASS), _nansd(ols["intercept"], -1)),
-        "pooled_slope_sd": ((schema.MOISTURE, schema.MASS), _nansd(ols["slope"], -1)),
-        "pooled_n_runs": ((schema.MOISTURE, schema.MASS), p_n.astype(np.int32)),
-        "pooled_rpm": (dims_p, p_rpm),
-        "pooled_rpm_sd": (dims_p, p_rpm_sd),
-        "pooled_intercept_corrected": ((schema.MOISTURE, schema.MASS), p_ac),
-        "pooled_slope_corrected": ((schema.MOISTURE, schema.MASS), p_bc),
-        "pooled_rpm_corrected": (dims_p, p_rpm_c),
-        "pooled_rpm_corrected_sd": (dims_p, p_rpm_c_sd),
-        "baseline_intercept": (dims_b, ba),
-        "baseline_slope": (dims_b, bb),
-        "baseline_intercept_se": (dims_b, np.sqrt(bva)),
-        "baseline_slope_se": (dims_b, np.sqrt(bvb)),
-        "baseline_cov": (dims_b, bcv),
-        "baseline_valid": (dims_b, bvalid.astype(np.int8)),
+    }
+
+
+def _step_vars(y, steps: dict, session: dict, base: dict) -> dict:
+    """The session's pressure sd, each step's regime and each reading, raw and corrected."""
+    # per-reading corrections (a stalled reading stays 0)
+    Bfit = base["Bfit"]
+    shift = (base["Bref"] - Bfit)[:, None, :, :, None]  # (M, 1, R, P, 1)
+    rpm_corr = np.where(y == 0, 0.0, y + shift)
+    rpm_drop = Bfit[:, None, :, :, None] - y
+    return {
+        "pressure_sd": (_DIMS_B, session["pressure_sd"]),
+        "pressure_sd_fit": (_DIMS_B, session["pressure_sd_fit"]),
+        "regime": (_DIMS_STEP, steps["regime"]),
+        "step_mean_rpm": (_DIMS_STEP, steps["st_turn"].mean),
+        "free_tolerance": (_DIMS_STEP, steps["tol"]),
+        "rpm": (_DIMS_READ, y),
+        "rpm_corrected": (_DIMS_READ, rpm_corr),
+        "rpm_drop": (_DIMS_READ, rpm_drop),
+    }
+
+
+def _corrected_vars(ols: dict, base: dict, fitted, fitted_c) -> dict:
+    """The fitted rpm of each line and its baseline-corrected twin."""
+    dims_l = LINE_DIMS
+    return {
+        "fitted_rpm": (_DIMS_STEP, fitted),
+        "fitted_rpm_corrected": (_DIMS_STEP, fitted_c),
+        "intercept_corrected": (dims_l, base["ia"]),
+        "slope_corrected": (dims_l, base["sb"]),
+        "intercept_corrected_se": (dims_l, np.sqrt(base["var_ia"])),
+        "slope_corrected_se": (dims_l, np.sqrt(base["var_sb"])),
+        "slope_intercept_corrected_cov": (dims_l, base["cov_c"]),
+        "drop_intercept": (dims_l, base["ba"][:, None, :] - ols["intercept"]),
+        "drop_slope": (dims_l, base["bb"][:, None, :] - ols["slope"]),
+    }
+
+
+def _pooled_vars(ols: dict, base: dict, fitted, fitted_c) -> dict:
+    """The lines pooled over runs (moisture, mass), raw and corrected."""
+    return {
+        "pooled_intercept": (_DIMS_MA, _nanmean(ols["intercept"], -1)),
+        "pooled_slope": (_DIMS_MA, _nanmean(ols["slope"], -1)),
+        "pooled_intercept_sd": (_DIMS_MA, _nansd(ols["intercept"], -1)),
+        "pooled_slope_sd": (_DIMS_MA, _nansd(ols["slope"], -1)),
+        "pooled_n_runs": (_DIMS_MA, np.isfinite(ols["slope"]).sum(-1).astype(np.int32)),
+        "pooled_rpm": (_DIMS_P, _nanmean(fitted, 2)),
+        "pooled_rpm_sd": (_DIMS_P, _nansd(fitted, 2)),
+        "pooled_intercept_corrected": (_DIMS_MA, _nanmean(base["ia"], -1)),
+        "pooled_slope_corrected": (_DIMS_MA, _nanmean(base["sb"], -1)),
+        "pooled_rpm_corrected": (_DIMS_P, _nanmean(fitted_c, 2)),
+        "pooled_rpm_corrected_sd": (_DIMS_P, _nansd(fitted_c, 2)),
+    }
+
+
+def _baseline_vars(base: dict) -> dict:
+    """Each run's mass-0 line, the reference line and their spread."""
+    bvalid, ba, bb, Bfit = base["bvalid"], base["ba"], base["bb"], base["Bfit"]
+    Bv = np.where(bvalid[..., None], Bfit, np.nan)
+    Bflat = Bv.reshape(-1, Bfit.shape[-1])
+    return {
+        "baseline_intercept": (_DIMS_B, ba),
+        "baseline_slope": (_DIMS_B, bb),
+        "baseline_intercept_se": (_DIMS_B, np.sqrt(base["bva"])),
+        "baseline_slope_se": (_DIMS_B, np.sqrt(base["bvb"])),
+        "baseline_cov": (_DIMS_B, base["bcv"]),
+        "baseline_valid": (_DIMS_B, bvalid.astype(np.int8)),
         "baseline_rpm": ((schema.MOISTURE, schema.RUN, schema.PRESSURE), Bfit),
-        "baseline_ref_intercept": ((), ref_a),
-        "baseline_ref_slope": ((), ref_b),
-        "baseline_ref_intercept_se": ((), np.sqrt(ref_va)),
-        "baseline_ref_slope_se": ((), np.sqrt(ref_vb)),
-        "baseline_ref_cov": ((), ref_cv),
-        "baseline_ref_rpm": ((schema.PRESSURE,), Bref),
+        "baseline_ref_intercept": ((), base["ref_a"]),
+        "baseline_ref_slope": ((), base["ref_b"]),
+        "baseline_ref_intercept_se": ((), np.sqrt(base["ref_va"])),
+        "baseline_ref_slope_se": ((), np.sqrt(base["ref_vb"])),
+        "baseline_ref_cov": ((), base["ref_cv"]),
+        "baseline_ref_rpm": ((schema.PRESSURE,), base["Bref"]),
         "baseline_spread_rpm": ((schema.PRESSURE,), _nansd(Bflat, 0)),
         "baseline_range_rpm": ((schema.PRESSURE,), _nanrange(Bflat, 0)),
         "baseline_run_range_rpm": ((schema.MOISTURE, schema.PRESSURE), _nanrange(Bv, 1)),
         "baseline_intercept_sd": ((), _nansd(np.where(bvalid, ba, np.nan).ravel(), 0)),
         "baseline_slope_sd": ((), _nansd(np.where(bvalid, bb, np.nan).ravel(), 0)),
     }
-    coords = {d: ds[d] for d in schema.EXPERIMENT_DIMS}
-    out = xr.Dataset(data, coords=coords).transpose(*schema.EXPERIMENT_DIMS)
-    # carry the session metadata along
-    for name in ("pressure_error", "session_date", "ambient_temperature", "source_folder"):
-        if name in ds:
-            out[name] = ds[name]
+
+
+def _annotate(out: xr.Dataset, *, r2_min, free_k, min_points, confidence, baseline_runs) -> None:
+    """Units, long names, flag meanings and the fit's settings, in place."""
     schema.annotate(out, S.TRENDLINES_ALL)
     for name, var in schema.EXPERIMENTS.items():
         if name in out and name != "rpm":
@@ -403,7 +515,7 @@ def fit_trendlines(
         free_k=float(free_k),
         min_points=int(min_points),
         confidence=float(confidence),
-        baseline_runs=int(nB),
+        baseline_runs=int(baseline_runs),
         estimators=(
             "OLS on every reading of the fitted steps (covariance from the step means, "
             "scale never below the session's pooled step scatter pressure_sd_fit; "
@@ -415,6 +527,3 @@ def fit_trendlines(
             "rpm - baseline_run(p) + baseline_ref(p); baseline_ref = mean of valid mass-0 lines"
         ),
     )
-    n_ok = int(okl.sum())
-    log.info("fitted %d of %d lines (%d below R2 %.3f)", n_ok, okl.size, int(r2_low.sum()), r2_min)
-    return out
