@@ -218,17 +218,33 @@ def make_targets(
         ``baseline_ref_rpm_se``, ``valid`` over ``moisture``, ``mass``,
         ``point`` [kPa], ``run``.
     """
-    import xarray as xr
-
     sim = sim or StandIn()
     masses = masses or DEFAULT_MASSES
     rng = np.random.default_rng(seed)
     moist = np.array(sorted(truth.ced), dtype=float)
     points = np.array(sorted(truth.period), dtype=float)
     all_masses = np.array(sorted({m for ms in masses.values() for m in ms}), dtype=float)
-    run = np.arange(1, runs + 1)
-    shape = (moist.size, all_masses.size, points.size, runs)
-    true = np.full(shape[:3], np.nan)
+    true = _true_rpm(sim, truth, masses, moist, all_masses, points)
+    ref = np.array(
+        [sim.steady_rpm(SimParams(0.0, 0.0, truth.period[p], truth.t_stall[p])) for p in points]
+    )
+    values = _measured(
+        true,
+        ref,
+        rng,
+        mass0=all_masses[0] == 0,
+        runs=runs,
+        rpm_se=rpm_se,
+        baseline_spread=baseline_spread,
+    )
+    values["baseline_ref_rpm"] = ref
+    values["baseline_ref_rpm_se"] = np.full(points.size, rpm_se / 3 / math.sqrt(moist.size * runs))
+    return _targets_dataset(values, moist, all_masses, points, np.arange(1, runs + 1))
+
+
+def _true_rpm(sim, truth: Truth, masses: dict, moist, all_masses, points) -> np.ndarray:
+    """The stand-in's noise-free rpm (moisture, mass, point); NaN off the plan."""
+    true = np.full((moist.size, all_masses.size, points.size), np.nan)
     for i, x in enumerate(moist):
         for j, m in enumerate(all_masses):
             if m not in masses.get(x, ()):
@@ -236,70 +252,70 @@ def make_targets(
             for k, p in enumerate(points):
                 prm = SimParams(m, truth.ced[x], truth.period[p], truth.t_stall[p])
                 true[i, j, k] = sim.steady_rpm(prm)
-    base_true = true[:, 0, :] if all_masses[0] == 0 else None
-    ref = np.array(
-        [sim.steady_rpm(SimParams(0.0, 0.0, truth.period[p], truth.t_stall[p])) for p in points]
-    )
-    offset = rng.normal(0.0, baseline_spread, size=(moist.size, 1, runs))  # per day
+    return true
+
+
+def _measured(true, ref, rng, *, mass0, runs, rpm_se, baseline_spread) -> dict:
+    """The targets' arrays: *true* (moisture, mass, point) and the reference
+    mass-0 line *ref* (point) plus run noise and each day's baseline offset.
+    With *mass0* (the first mass is 0) the corrected mass-0 line is *ref* plus noise."""
+    shape = (*true.shape, runs)
+    offset = rng.normal(0.0, baseline_spread, size=(true.shape[0], 1, runs))  # per day
     rpm = np.clip(true[..., None] + rng.normal(0.0, rpm_se, size=shape), 0.0, None)
     rpm = np.where(np.isnan(true[..., None]), np.nan, rpm)
     se = np.where(np.isnan(rpm), np.nan, rpm_se)
-    if base_true is not None:  # the mass-0 line after correction is the reference
+    if mass0:  # the mass-0 line after correction is the reference
         rpm[:, 0, :, :] = ref[None, :, None] + rng.normal(
-            0.0, rpm_se / 3, size=(moist.size, points.size, runs)
+            0.0, rpm_se / 3, size=(true.shape[0], true.shape[2], runs)
         )
     base = (
         ref[None, :, None]
         + offset
-        + rng.normal(0.0, rpm_se / 3, size=(moist.size, points.size, runs))
+        + rng.normal(0.0, rpm_se / 3, size=(true.shape[0], true.shape[2], runs))
     )
     raw = rpm + (base - ref[None, :, None])[:, None, :, :]
     with np.errstate(invalid="ignore"):
         valid_any = np.isfinite(rpm).any(axis=-1)
         pooled = np.where(valid_any, np.nansum(np.nan_to_num(rpm), axis=-1) / max(runs, 1), np.nan)
     pooled_se = np.where(np.isnan(pooled), np.nan, rpm_se / math.sqrt(runs))
-    dims4 = ("moisture", "mass", "point", "run")
-    ds = xr.Dataset(
-        {
-            "rpm": (
-                dims4,
-                rpm,
-                {"units": "1/min", "long_name": "baseline-corrected trendline rpm"},
-            ),
-            "rpm_se": (dims4, se, {"units": "1/min", "long_name": "standard error of rpm"}),
-            "rpm_raw": (dims4, raw, {"units": "1/min", "long_name": "uncorrected trendline rpm"}),
-            "pooled_rpm": (
-                dims4[:3],
-                pooled,
-                {"units": "1/min", "long_name": "corrected rpm pooled over runs"},
-            ),
-            "pooled_rpm_se": (
-                dims4[:3],
-                pooled_se,
-                {"units": "1/min", "long_name": "standard error of pooled_rpm"},
-            ),
-            "baseline_rpm": (
-                ("moisture", "point", "run"),
-                base,
-                {"units": "1/min", "long_name": "each run's mass-0 line"},
-            ),
-            "baseline_rpm_se": (
-                ("moisture", "point", "run"),
-                np.full(base.shape, rpm_se / 3),
-                {"units": "1/min", "long_name": "standard error of baseline_rpm"},
-            ),
-            "baseline_ref_rpm": (
-                ("point",),
-                ref,
-                {"units": "1/min", "long_name": "pooled mass-0 line"},
-            ),
-            "baseline_ref_rpm_se": (
-                ("point",),
-                np.full(points.size, rpm_se / 3 / math.sqrt(moist.size * runs)),
-                {"units": "1/min", "long_name": "standard error of baseline_ref_rpm"},
-            ),
-            "valid": (dims4, ~np.isnan(rpm), {"long_name": "a valid trendline exists"}),
-        },
+    return {
+        "rpm": rpm,
+        "rpm_se": se,
+        "rpm_raw": raw,
+        "pooled_rpm": pooled,
+        "pooled_rpm_se": pooled_se,
+        "baseline_rpm": base,
+        "baseline_rpm_se": np.full(base.shape, rpm_se / 3),
+    }
+
+
+_RPM_DIMS = ("moisture", "mass", "point", "run")
+#: the variables of the targets: name -> (dims, long_name); all in [1/min]
+_TARGETS = {
+    "rpm": (_RPM_DIMS, "baseline-corrected trendline rpm"),
+    "rpm_se": (_RPM_DIMS, "standard error of rpm"),
+    "rpm_raw": (_RPM_DIMS, "uncorrected trendline rpm"),
+    "pooled_rpm": (_RPM_DIMS[:3], "corrected rpm pooled over runs"),
+    "pooled_rpm_se": (_RPM_DIMS[:3], "standard error of pooled_rpm"),
+    "baseline_rpm": (("moisture", "point", "run"), "each run's mass-0 line"),
+    "baseline_rpm_se": (("moisture", "point", "run"), "standard error of baseline_rpm"),
+    "baseline_ref_rpm": (("point",), "pooled mass-0 line"),
+    "baseline_ref_rpm_se": (("point",), "standard error of baseline_ref_rpm"),
+}
+
+
+def _targets_dataset(values: dict, moist, all_masses, points, run):
+    """The targets Dataset from the arrays of :func:`_measured`, with units."""
+    import xarray as xr
+
+    data = {
+        name: (dims, values[name], {"units": "1/min", "long_name": long_name})
+        for name, (dims, long_name) in _TARGETS.items()
+    }
+    valid = ~np.isnan(values["rpm"])
+    data["valid"] = (_RPM_DIMS, valid, {"long_name": "a valid trendline exists"})
+    return xr.Dataset(
+        data,
         coords={
             "moisture": (
                 "moisture",
@@ -320,4 +336,3 @@ def make_targets(
         },
         attrs={"source": "sandcal.standin.make_targets (synthetic, known answer)"},
     )
-    return ds
