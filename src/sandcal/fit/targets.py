@@ -128,15 +128,9 @@ def calibration_targets(trend: xr.Dataset, points) -> xr.Dataset:
     p = _points(points)
     status = trend["line_status"]
     okl = status == S.OK
-    va, vb, cv = trend["intercept_se"] ** 2, trend["slope_se"] ** 2, trend["slope_intercept_cov"]
-    raw, vraw = _line(trend["intercept"], trend["slope"], va, vb, cv, p)
-    bvalid, nB, Br, vBr, Bref, vref, vsum = _baselines(trend, p)
-    c_self = xr.where(bvalid, 1.0 - 1.0 / max(nB, 1), 1.0)
-    corr = raw - Br + Bref
-    vcorr = vraw + c_self**2 * vBr + (vsum - vBr.where(bvalid, 0.0)) / max(nB, 1) ** 2
     is0 = trend[schema.MASS] == 0
-    corr = xr.where(is0 & okl, Bref, corr)
-    vcorr = xr.where(is0 & okl, vref, vcorr)
+    lines = _corrected_lines(trend, p, okl, is0)
+    raw, corr = lines["raw"], lines["corr"]
 
     reg = _regime_at(trend, p)
     meas_free = reg == S.FREE
@@ -146,48 +140,31 @@ def calibration_targets(trend: xr.Dataset, points) -> xr.Dataset:
     stall_raw = stalled_anyway | (okl & (raw <= 0) & ~meas_free)
     valid = stall | (okl & ~meas_free & corr.notnull())
 
-    sd_line = trend["resid_sd"]
-    sd_base = (
-        trend["resid_sd"].sel(
-            {schema.MASS: trend[schema.MASS].values[np.argmax(is0.values)]}, drop=True
-        )
-        if bool(is0.any())
-        else sd_line.median()
-    )
-    sd_all = float(sd_line.median(skipna=True)) if bool(sd_line.notnull().any()) else np.nan
-    se_stall = sd_line.fillna(sd_base).fillna(sd_all)
-
+    se_stall = _stall_se(trend, is0)
     rpm = xr.where(stall, 0.0, corr).where(valid)
-    rpm_se = xr.where(stall, se_stall, np.sqrt(vcorr)).where(valid)
+    rpm_se = xr.where(stall, se_stall, np.sqrt(lines["vcorr"])).where(valid)
     rpm_raw = xr.where(stall_raw, 0.0, raw).where(valid)
-    rpm_raw_se = xr.where(stall_raw, se_stall, np.sqrt(vraw)).where(valid)
-
-    n = valid.sum(schema.RUN)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", RuntimeWarning)
-        pooled = rpm.mean(schema.RUN, skipna=True)
-        var_fit = (rpm_se**2).sum(schema.RUN, skipna=True) / n**2
-        sd = rpm.std(schema.RUN, ddof=1, skipna=True)
-    var_between = xr.where(n >= 2, sd**2 / n, 0.0)
-    pooled_se = np.sqrt(np.maximum(var_fit, var_between.fillna(0.0))).where(n > 0)
+    rpm_raw_se = xr.where(stall_raw, se_stall, np.sqrt(lines["vraw"])).where(valid)
+    n, pooled, pooled_se = _pooled(rpm, rpm_se, valid)
 
     dims4 = (schema.MOISTURE, schema.MASS, "point", schema.RUN)
     dimsb = (schema.MOISTURE, "point", schema.RUN)
+    dims_pooled = (schema.MOISTURE, schema.MASS, "point")
     out = xr.Dataset(
         {
             "rpm": rpm.transpose(*dims4),
             "rpm_se": rpm_se.transpose(*dims4),
             "rpm_raw": rpm_raw.transpose(*dims4),
             "rpm_raw_se": rpm_raw_se.transpose(*dims4),
-            "pooled_rpm": pooled.where(n > 0).transpose(schema.MOISTURE, schema.MASS, "point"),
-            "pooled_rpm_se": pooled_se.transpose(schema.MOISTURE, schema.MASS, "point"),
+            "pooled_rpm": pooled.where(n > 0).transpose(*dims_pooled),
+            "pooled_rpm_se": pooled_se.transpose(*dims_pooled),
             "pooled_rpm_raw": rpm_raw.mean(schema.RUN, skipna=True)
             .where(n > 0)
-            .transpose(schema.MOISTURE, schema.MASS, "point"),
-            "baseline_rpm": Br.transpose(*dimsb),
-            "baseline_rpm_se": np.sqrt(vBr).transpose(*dimsb),
-            "baseline_ref_rpm": Bref,
-            "baseline_ref_rpm_se": np.sqrt(vref),
+            .transpose(*dims_pooled),
+            "baseline_rpm": lines["Br"].transpose(*dimsb),
+            "baseline_rpm_se": np.sqrt(lines["vBr"]).transpose(*dimsb),
+            "baseline_ref_rpm": lines["Bref"],
+            "baseline_ref_rpm_se": np.sqrt(lines["vref"]),
             "valid": valid.transpose(*dims4),
             "stalled": (stall & valid).transpose(*dims4),
             "regime": reg.transpose(*dims4),
@@ -207,6 +184,62 @@ def calibration_targets(trend: xr.Dataset, points) -> xr.Dataset:
     out["regime"].attrs.update(trend["regime"].attrs)
     out["line_status"].attrs.update(trend["line_status"].attrs)
     return out
+
+
+def _corrected_lines(trend: xr.Dataset, p, okl, is0) -> dict:
+    """Each line's value at the points *p*, raw and baseline-corrected, with variances.
+
+    Returns ``raw``, ``vraw``, ``corr``, ``vcorr`` (moisture, mass, point, run),
+    the run's baseline ``Br``, ``vBr`` and the reference ``Bref``, ``vref``
+    (see :func:`calibration_targets`, Notes).
+    """
+    va, vb, cv = trend["intercept_se"] ** 2, trend["slope_se"] ** 2, trend["slope_intercept_cov"]
+    raw, vraw = _line(trend["intercept"], trend["slope"], va, vb, cv, p)
+    bvalid, nB, Br, vBr, Bref, vref, vsum = _baselines(trend, p)
+    c_self = xr.where(bvalid, 1.0 - 1.0 / max(nB, 1), 1.0)
+    corr = raw - Br + Bref
+    vcorr = vraw + c_self**2 * vBr + (vsum - vBr.where(bvalid, 0.0)) / max(nB, 1) ** 2
+    corr = xr.where(is0 & okl, Bref, corr)
+    vcorr = xr.where(is0 & okl, vref, vcorr)
+    return {
+        "raw": raw,
+        "vraw": vraw,
+        "corr": corr,
+        "vcorr": vcorr,
+        "Br": Br,
+        "vBr": vBr,
+        "Bref": Bref,
+        "vref": vref,
+    }
+
+
+def _stall_se(trend: xr.Dataset, is0) -> xr.DataArray:
+    """The standard error [1/min] of a stall target: the line's step scatter, else
+    the run's initial-state scatter, else the median scatter of all lines."""
+    sd_line = trend["resid_sd"]
+    sd_base = (
+        trend["resid_sd"].sel(
+            {schema.MASS: trend[schema.MASS].values[np.argmax(is0.values)]}, drop=True
+        )
+        if bool(is0.any())
+        else sd_line.median()
+    )
+    sd_all = float(sd_line.median(skipna=True)) if bool(sd_line.notnull().any()) else np.nan
+    return sd_line.fillna(sd_base).fillna(sd_all)
+
+
+def _pooled(rpm, rpm_se, valid):
+    """``(n, pooled, pooled_se)`` over runs: the runs with a valid target, their
+    mean, and the larger of its propagated and its between-run standard error."""
+    n = valid.sum(schema.RUN)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        pooled = rpm.mean(schema.RUN, skipna=True)
+        var_fit = (rpm_se**2).sum(schema.RUN, skipna=True) / n**2
+        sd = rpm.std(schema.RUN, ddof=1, skipna=True)
+    var_between = xr.where(n >= 2, sd**2 / n, 0.0)
+    pooled_se = np.sqrt(np.maximum(var_fit, var_between.fillna(0.0))).where(n > 0)
+    return n, pooled, pooled_se
 
 
 def rpm_at(trend: xr.Dataset, pressure: float) -> xr.Dataset:
