@@ -324,6 +324,9 @@ def test_reading_above_rpm_max(value, rpm_max, ok, tmp_path, capsys):
         assert rc == 0, err
         ds = open_experiments(out_dir / "experiments.nc")
         assert float(value) in ds["rpm"].sel(moisture=2.0, run=1).values
+        # the session's range is kept with the data
+        assert float(ds["rpm_max"].sel(moisture=2.0, run=1)) == (rpm_max or 99999.0)
+        assert ds["rpm_max"].attrs["units"] == ds["rpm"].attrs["units"]
         return
     assert rc == 2
     assert "Traceback" not in err

@@ -242,6 +242,7 @@ def session_table(logs: list[SessionLog], coords, folder_names=None) -> xr.Datas
     temp = np.full((nm, nr), np.nan)
     pressure_error = np.full((nm, nr), np.nan)
     rres = np.full((nm, nr), np.nan)
+    rmax = np.full((nm, nr), np.nan)
     folder = np.full((nm, nr), "", dtype=object)
     material = np.full((nm, nr), "", dtype=object)
     operator = np.full((nm, nr), "", dtype=object)
@@ -253,6 +254,7 @@ def session_table(logs: list[SessionLog], coords, folder_names=None) -> xr.Datas
             temp[i, j] = lg.meta.ambient_temperature
         pressure_error[i, j] = lg.meta.pressure_error
         rres[i, j] = lg.meta.rpm_resolution
+        rmax[i, j] = lg.meta.rpm_max
         folder[i, j] = str(folder_names[lg.folder]) if folder_names else str(lg.folder)
         material[i, j] = lg.meta.material
         operator[i, j] = lg.meta.operator
@@ -267,6 +269,14 @@ def session_table(logs: list[SessionLog], coords, folder_names=None) -> xr.Datas
                 dims,
                 rres,
                 {"units": S.RPM_UNITS, "long_name": "tachometer resolution"},
+            ),
+            "rpm_max": (
+                dims,
+                rmax,
+                {
+                    "units": S.RPM_UNITS,
+                    "long_name": "top of the tachometer's range ([instruments] rpm_max)",
+                },
             ),
             "material": (dims, material.astype(str), {"long_name": "material tested"}),
             "operator": (dims, operator.astype(str), {"long_name": "operator of the session"}),
