@@ -1,7 +1,7 @@
 """Steady rpm of the LAMMPS model at chosen points: coarse-graining and bed-to-bed scatter.
 
-    # fast vs report at the same drive (400 kPa of the fast calibration), three points
-    .venv/bin/python benchmarks/bench_fidelity.py --presets fast,report \\
+    # fast vs r3mm at the same drive (400 kPa of the fast calibration), three points
+    .venv/bin/python benchmarks/bench_fidelity.py --presets fast,r3mm \\
         --points 0:10,2:7.5,4:10 --drive 0.1903,2.587 --json cg.json
 
     # bed-to-bed scatter: 5 bed seeds at a free, a contact and a near-stall point

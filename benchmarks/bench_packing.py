@@ -63,7 +63,7 @@ def packing(z: np.ndarray, r: np.ndarray, drum_radius: float) -> tuple[float, fl
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--presets", default="smoke,fast,report")
+    ap.add_argument("--presets", default="smoke,fast,r3mm")
     ap.add_argument("--masses", default="10")
     ap.add_argument("--seeds", default="1")
     ap.add_argument("--bulk-density", type=float, default=0.0, help="fill at this bulk density")
