@@ -1,6 +1,6 @@
 """Measured packing fraction of a settled bed in the drum, per preset.
 
-    .venv/bin/python benchmarks/bench_packing.py                    # smoke, fast, report at 10 kg
+    .venv/bin/python benchmarks/bench_packing.py                    # smoke, fast, r3mm at 10 kg
     .venv/bin/python benchmarks/bench_packing.py --presets fast --masses 7.5,10,12.5 --seeds 1,2
 
 The model sets the particle density from the bulk density,
