@@ -350,14 +350,11 @@ def _bulk_density(path, targets, moistures) -> dict[float, float]:
     """Bulk density per moisture from *path* (default ``labdata/bulk_density.csv``
     where it exists); every moisture to calibrate must have one."""
     from .errors import InputError
-    from .io.labdata import read_bulk_density
+    from .io.labdata import bulk_density_table
 
-    default = Path("labdata") / "bulk_density.csv"
-    if path is None and not default.is_file():
-        log.warning("no %s: every bed gets the simulator's default bulk density", default)
-        return {}
-    path = default if path is None else Path(path)
-    table = read_bulk_density(path)
+    table, path = bulk_density_table(path)
+    if path is None:
+        return table
     wanted = moistures if moistures is not None else targets["moisture"].values
     lacking = [float(m) for m in wanted if float(m) not in table]
     if lacking:

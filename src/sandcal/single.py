@@ -101,14 +101,11 @@ def _from_calibration(cal, name: str, dim: str, x: float, unit: str) -> tuple[fl
 
 
 def _bulk_density(path, moisture: float) -> tuple[float, str]:
-    from .io.labdata import read_bulk_density
+    from .io.labdata import bulk_density_table
 
+    table, path = bulk_density_table(path)
     if path is None:
-        path = Path("labdata") / "bulk_density.csv"
-        if not path.is_file():
-            log.warning("no %s: the bed gets the simulator's default bulk density", path)
-            return 0.0, "simulator default (no labdata/bulk_density.csv)"
-    table = read_bulk_density(path)
+        return 0.0, "simulator default (no labdata/bulk_density.csv)"
     if float(moisture) in table:
         return table[float(moisture)], f"{path}"
     ms = sorted(table)

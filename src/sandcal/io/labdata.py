@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import logging
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -9,6 +10,8 @@ from pathlib import Path
 import pandas as pd
 
 from ..errors import InputError
+
+log = logging.getLogger(__name__)
 
 FILES = {
     "plan": "table3_plan.csv",
@@ -95,6 +98,24 @@ def read_bulk_density(path) -> dict[float, float]:
             raise InputError("moisture content given twice", file=path, line=line, value=mo)
         out[mo] = rho
     return out
+
+
+def bulk_density_table(path=None) -> tuple[dict[float, float], Path | None]:
+    """The bulk-density table of *path*, or of ``labdata/bulk_density.csv`` when
+    *path* is None.
+
+    Returns the table and the file it came from; ``({}, None)`` (with a warning)
+    when no path is given and the default file does not exist, so every bed
+    gets the simulator's default bulk density. A given path that is missing or
+    bad raises InputError as :func:`read_bulk_density` does.
+    """
+    if path is None:
+        path = Path("labdata") / BULK_DENSITY_FILE
+        if not path.is_file():
+            log.warning("no %s: every bed gets the simulator's default bulk density", path)
+            return {}, None
+    path = Path(path)
+    return read_bulk_density(path), path
 
 
 def _data_lines(path: Path) -> list[int]:
