@@ -208,6 +208,7 @@ def _calibration_inputs(
     t_stall_guess=None,
     seed=1,
     bulk_density=None,
+    calibrate_bulk=True,
 ):
     """The simulator, its kind (or None), the targets and the settings of a calibration."""
     from .calibrate import Settings
@@ -227,6 +228,7 @@ def _calibration_inputs(
         seed=seed,
         bed_scatter_rpm=BED_SCATTER_RPM.get(preset, 0.0) if kind == "dem" else 0.0,
         bulk_density=_bulk_density(bulk_density, targets, moistures),
+        calibrate_bulk=bool(calibrate_bulk),
     )
     return sim, kind, targets, settings
 
@@ -259,6 +261,7 @@ def calibrate(
     t_stall_guess: float | None = None,
     seed: int = 1,
     bulk_density: PathLike | None = None,
+    calibrate_bulk: bool = True,
     labdata: PathLike | None = "labdata",
     figures: bool = True,
 ) -> CalibrationOutput:
@@ -267,7 +270,9 @@ def calibrate(
     *sim* is ``"dem"``, ``"standin"`` (see :func:`simulator`) or a simulator
     object. Runs are cached under ``<processed>/cache/runs``, so a rerun repeats
     nothing. *bulk_density* is the CSV of the bulk density per moisture
-    (default ``labdata/bulk_density.csv``, where it exists); the study's own
+    (default ``labdata/bulk_density.csv``, where it exists): with
+    *calibrate_bulk* (the default) the moist values are the centres of a prior
+    and are calibrated with the CED, else they are fixed inputs; the study's own
     calibration is read from *labdata* (where its tables are) and stored beside
     the result. Writes ``calibration.nc``, ``model_vs_experiment.csv`` and the
     calibration figures under ``figures/`` (unless *figures* is false).
@@ -288,6 +293,7 @@ def calibrate(
         max_runs=max_runs,
         seed=seed,
         bulk_density=bulk_density,
+        calibrate_bulk=calibrate_bulk,
     )
     ds = run_calibration(
         targets,

@@ -15,7 +15,7 @@ from __future__ import annotations
 import hashlib
 import json
 import math
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
@@ -44,6 +44,11 @@ class StandIn:
         Cohesion energy density that scales the cohesive strengthening [J/m^3].
     ced_exponent : float
         Exponent of ``(1 + ced/ced_ref)`` in the static torque [1].
+    bulk_ref : float
+        Bulk density [kg/m^3] at which *mass* is the mass that counts; a run at
+        bulk density ``rho`` stands as high as ``mass * bulk_ref / rho`` would
+        at ``bulk_ref`` and weighs ``rho / bulk_ref`` as much per volume (a
+        ``SimParams.bulk_density`` of 0 means ``bulk_ref``).
     noise_rpm : float
         Standard deviation of the steady rpm of one run [1/min]; the noise is a
         deterministic function of all inputs, ``seed`` included, so a seed
@@ -56,7 +61,11 @@ class StandIn:
 
     .. math::
 
-        T_s(\\omega) = k_s m^a (1 + E/E_r)^e + k_r m (1 + E/(2 E_r)) \\omega^r
+        T_s(\\omega) = f \\left[k_s (m/f - m_0)_+^a (1 + E/E_r)^e + k_r (m/f) (1 + E/(2 E_r))
+        \\omega^r\\right], \\quad f = \\rho / \\rho_{ref}
+
+    (a bed of bulk density ``rho`` stands as high as the mass ``m/f`` of the
+    reference sand, and each volume of it weighs ``f`` times as much).
 
     The steady speed solves ``T_m - c omega = T_s(omega)``; it is zero (stall)
     where the static part alone reaches ``T_stall``. The no-sand speed is
@@ -72,6 +81,8 @@ class StandIn:
     rate_exponent: float = 0.5
     ced_ref: float = 10000.0
     ced_exponent: float = 0.7
+    bulk_ref: float = 1550.0
+    onset_mass: float = 0.0
     noise_rpm: float = 3.0
 
     # --- the seam -------------------------------------------------------
@@ -105,22 +116,28 @@ class StandIn:
         )
 
     # --- the physics ------------------------------------------------------
-    def static_torque(self, mass: float, ced: float) -> float:
-        """Rate-independent sand torque [N m] for *mass* [kg] and *ced* [J/m^3]."""
+    def _bulk_factor(self, bulk: float) -> float:
+        return (bulk if bulk > 0 else self.bulk_ref) / self.bulk_ref
+
+    def static_torque(self, mass: float, ced: float, bulk: float = 0.0) -> float:
+        """Rate-independent sand torque [N m] for *mass* [kg], *ced* [J/m^3] and
+        bulk density *bulk* [kg/m^3] (0: ``bulk_ref``)."""
         if mass <= 0:
             return 0.0
+        f = self._bulk_factor(bulk)
         return (
-            self.k_static
-            * mass**self.mass_exponent
+            f
+            * self.k_static
+            * max(mass / f - self.onset_mass, 0.0) ** self.mass_exponent
             * (1.0 + ced / self.ced_ref) ** self.ced_exponent
         )
 
-    def sand_torque(self, mass: float, ced: float, omega: float) -> float:
+    def sand_torque(self, mass: float, ced: float, omega: float, bulk: float = 0.0) -> float:
         """Sand resistance torque [N m] at shaft speed *omega* [rad/s]."""
         if mass <= 0:
             return 0.0
         rate = self.k_rate * mass * (1.0 + 0.5 * ced / self.ced_ref)
-        return self.static_torque(mass, ced) + rate * max(omega, 0.0) ** self.rate_exponent
+        return self.static_torque(mass, ced, bulk) + rate * max(omega, 0.0) ** self.rate_exponent
 
     def steady_omega(self, params: SimParams) -> float:
         """Noise-free steady shaft speed [rad/s]."""
@@ -130,14 +147,15 @@ class StandIn:
         t_stall = params.t_stall
         if params.mass <= 0:
             return omega0 / (1.0 + self.friction * omega0 / t_stall)
-        if self.static_torque(params.mass, params.ced) >= t_stall:
+        bulk = params.bulk_density
+        if self.static_torque(params.mass, params.ced, bulk) >= t_stall:
             return 0.0
 
         def balance(w):
             return (
                 t_stall * (1.0 - w / omega0)
                 - self.friction * w
-                - self.sand_torque(params.mass, params.ced, w)
+                - self.sand_torque(params.mass, params.ced, w, bulk)
             )
 
         return brentq(balance, 0.0, omega0, xtol=1e-12)
@@ -159,12 +177,15 @@ class Truth:
     """The known answer of a stand-in calibration problem.
 
     ``period`` [s] and ``t_stall`` [N m] map pressure points [kPa] to the true
-    drive; ``ced`` [J/m^3] maps moisture [percent] to the true CED.
+    drive; ``ced`` [J/m^3] maps moisture [percent] to the true CED;
+    ``bulk_density`` [kg/m^3] maps moisture to the true bulk density of the
+    bed (empty, or a moisture missing: the simulator's default).
     """
 
     period: dict
     t_stall: dict
     ced: dict
+    bulk_density: dict = field(default_factory=dict)
 
 
 DEFAULT_TRUTH = Truth(
@@ -250,7 +271,13 @@ def _true_rpm(sim, truth: Truth, masses: dict, moist, all_masses, points) -> np.
             if m not in masses.get(x, ()):
                 continue
             for k, p in enumerate(points):
-                prm = SimParams(m, truth.ced[x], truth.period[p], truth.t_stall[p])
+                prm = SimParams(
+                    m,
+                    truth.ced[x],
+                    truth.period[p],
+                    truth.t_stall[p],
+                    bulk_density=truth.bulk_density.get(x, 0.0),
+                )
                 true[i, j, k] = sim.steady_rpm(prm)
     return true
 

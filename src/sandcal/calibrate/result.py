@@ -108,6 +108,18 @@ def _baseline_periods(st: State, theta, se, moist, pts, runs) -> dict:
     }
 
 
+def _bulk(theta, se, settings, moist) -> dict:
+    """The bulk density per moisture: calibrated (with its error) or the input."""
+    cal = np.array([m in theta.bulk for m in moist])
+    prior = np.array([settings.bulk_for(m) for m in moist])
+    return {
+        "bulk_density": np.array([theta.bulk.get(m, settings.bulk_for(m)) for m in moist]),
+        "bulk_density_se": np.array([se.get(("bulk", m), 0.0) for m in moist]),
+        "bulk_density_prior": prior,
+        "bulk_density_calibrated": cal.astype(int),
+    }
+
+
 def _simulations(recs) -> dict:
     """One entry per simulation used, along ``sim``."""
     text = dict(dtype=object)
@@ -205,6 +217,7 @@ def assemble(st: State, wall_s: float, study=None):
         "friction_coefficient": np.array([st.S.c(p) if st.S else np.nan for p in pts]),
         "ced": np.array([theta.ced[m] for m in moist]),
         "ced_se": np.array([se[("ced", m)] for m in moist]),
+        **_bulk(theta, se, st.settings, moist),
         **_baseline_periods(st, theta, se, moist, pts, runs),
         "baseline_ref_rpm": np.array([pr.base[p] for p in pts]),
         **table,

@@ -47,13 +47,24 @@ def _minimize_1d(f, lo, hi, n_scan=48):
     return float(res.x) if res.fun <= fs[i] else float(xs[i])
 
 
+#: A calibrated bulk density is rounded to this step [kg/m^3] in the runs it
+#: asks for: a bed height step of 0.4 % at 1300 kg/m^3, well inside the DEM
+#: noise, so that nearby solutions share one bed fill and one cached run.
+BULK_STEP = 5.0
+
+
 @dataclass
 class Theta:
     t_stall: dict
     period: dict
     ced: dict
+    bulk: dict = field(default_factory=dict)  # calibrated bulk density per moisture [kg/m^3]
 
     def params(self, tgt_moisture, mass, point, seed, bulk_density=0.0):
+        """The run at a target, with the calibrated bulk density where there is
+        one (rounded to BULK_STEP), else *bulk_density* (the input)."""
+        if tgt_moisture in self.bulk:
+            bulk_density = BULK_STEP * round(self.bulk[tgt_moisture] / BULK_STEP)
         return make_params(
             mass,
             self.ced.get(tgt_moisture, 0.0),
@@ -85,20 +96,22 @@ def solve(
     if S is None or S.n == 0:
         t = {p: settings.t_stall_guess for p in pts}
         per = {p: period_for(ybase[p], t[p], S.c(p) if S else 0.0) for p in pts}
-        return Theta(t, per, {m: 0.0 for m in problem.moistures})
+        bulk = {m: settings.bulk_for(m) for m in problem.moistures if settings.bulk_calibrated(m)}
+        return Theta(t, per, {m: 0.0 for m in problem.moistures}, bulk)
     t_stall, period = {}, {}
     dry = [k for k in y if k[0] == 0.0 and k[1] > 0]
     for p in pts:
         c = S.c(p)
         keys = [k for k in dry if k[2] == p]
         lo = max(c * omega(ybase[p]) * 1.02, 1e-6)
-        tmax = max(S.torque0(0.0, k[1], 0.0) for k in keys) if keys else settings.t_stall_guess
+        b0 = settings.bulk_for(0.0)
+        tmax = max(S.torque0(0.0, k[1], 0.0, b0) for k in keys) if keys else settings.t_stall_guess
         hi = max(lo * 10, 20.0 * tmax, 4 * settings.t_stall_guess)
 
-        def obj(x, p=p, c=c, keys=keys):
+        def obj(x, p=p, c=c, keys=keys, b0=b0):
             t = math.exp(x)
             per = period_for(ybase[p], t, c)
-            return sum(((S.rpm(0.0, k[1], 0.0, per, t, p) - y[k]) / sig[k]) ** 2 for k in keys)
+            return sum(((S.rpm(0.0, k[1], 0.0, per, t, p, b0) - y[k]) / sig[k]) ** 2 for k in keys)
 
         if local and theta0 is not None:
             x0 = math.log(theta0.t_stall[p])
@@ -109,33 +122,98 @@ def solve(
             x = math.log(settings.t_stall_guess)
         t_stall[p] = math.exp(x)
         period[p] = period_for(ybase[p], t_stall[p], c)
-    ced = {0.0: 0.0}
-    xmax = math.log1p(settings.ced_max / 100.0)
+    ced, bulk = {0.0: 0.0}, {}
     for mo in problem.moistures:
         if mo == 0.0:
             continue
         keys = [k for k in y if k[0] == mo and k[1] > 0]
         if not keys:
             ced[mo] = 0.0
+            if settings.bulk_calibrated(mo):
+                bulk[mo] = settings.bulk_for(mo)
             continue
-
-        def obj(x, mo=mo, keys=keys):
-            e = 100.0 * math.expm1(x)
-            return sum(
-                soft_l1(
-                    (S.rpm(mo, k[1], e, period[k[2]], t_stall[k[2]], k[2]) - y[k]) / sig[k],
-                    settings.robust_scale,
-                )
-                for k in keys
-            )
-
+        th0 = None
         if local and theta0 is not None:
-            x0 = math.log1p(theta0.ced[mo] / 100.0)
-            x = _minimize_1d(obj, max(x0 - 0.3, 0.0), min(x0 + 0.3, xmax), n_scan=7)
+            th0 = (theta0.ced[mo], theta0.bulk.get(mo, settings.bulk_for(mo)))
+        ced[mo], b = solve_wet(S, y, sig, settings, mo, keys, period, t_stall, th0)
+        if b is not None:
+            bulk[mo] = b
+    return Theta(t_stall, period, ced, bulk)
+
+
+def wet_objective(S, y, sig, settings, mo, keys, period, t_stall):
+    """Stage 3's objective at moisture *mo*: ``f(ced, bulk)``, the soft-L1 sum
+    over the points plus, where the bulk density is calibrated, its Gaussian
+    prior ``((bulk - prior) / (bulk_prior_rel prior))^2``."""
+    prior = settings.bulk_for(mo)
+    sd = settings.bulk_prior_rel * prior
+
+    def f(e, b):
+        tot = sum(
+            soft_l1(
+                (S.rpm(mo, k[1], e, period[k[2]], t_stall[k[2]], k[2], b) - y[k]) / sig[k],
+                settings.robust_scale,
+            )
+            for k in keys
+        )
+        if settings.bulk_calibrated(mo):
+            tot += ((b - prior) / sd) ** 2
+        return tot
+
+    return f
+
+
+def solve_wet(S, y, sig, settings, mo, keys, period, t_stall, th0=None):
+    """Stage 3 at moisture *mo*: the CED [J/m^3] and, where it is calibrated,
+    the bulk density [kg/m^3] (else None) minimizing :func:`wet_objective`.
+
+    The CED is searched as ``x = log(1 + CED/100)`` on [0, log(1 + ced_max/100)],
+    the bulk density as ``u = log(bulk/prior)`` within ``bulk_bounds``; a scan of
+    the (cheap, surrogate) objective, then Nelder-Mead from its best point.
+    *th0* ``(ced, bulk)``: search only near it (the error propagation)."""
+    from scipy.optimize import minimize
+
+    f = wet_objective(S, y, sig, settings, mo, keys, period, t_stall)
+    prior = settings.bulk_for(mo)
+    xmax = math.log1p(settings.ced_max / 100.0)
+    if not settings.bulk_calibrated(mo):
+        b = prior
+
+        def obj1(x):
+            return f(100.0 * math.expm1(x), b)
+
+        if th0 is not None:
+            x0 = math.log1p(th0[0] / 100.0)
+            x = _minimize_1d(obj1, max(x0 - 0.3, 0.0), min(x0 + 0.3, xmax), n_scan=7)
         else:
-            x = _minimize_1d(obj, 0.0, xmax)
-        ced[mo] = 100.0 * math.expm1(x)
-    return Theta(t_stall, period, ced)
+            x = _minimize_1d(obj1, 0.0, xmax)
+        return 100.0 * math.expm1(x), None
+    ulo, uhi = (math.log(v) for v in settings.bulk_bounds)
+
+    def obj(v):
+        x, u = min(max(v[0], 0.0), xmax), min(max(v[1], ulo), uhi)
+        return f(100.0 * math.expm1(x), prior * math.exp(u))
+
+    if th0 is not None:
+        x0, u0 = math.log1p(th0[0] / 100.0), math.log(th0[1] / prior)
+        xs = np.linspace(max(x0 - 0.3, 0.0), min(x0 + 0.3, xmax), 5)
+        us = np.linspace(max(u0 - 0.05, ulo), min(u0 + 0.05, uhi), 5)
+    else:
+        xs, us = np.linspace(0.0, xmax, 24), np.linspace(ulo, uhi, 15)
+    grid = [(obj((x, u)), x, u) for x in xs for u in us]
+    _, x, u = min(grid)
+    step = (xs[1] - xs[0] if xs.size > 1 else 0.1, us[1] - us[0] if us.size > 1 else 0.01)
+    simplex = np.array([[x, u], [x + step[0], u], [x, u + step[1]]])
+    res = minimize(
+        obj,
+        [x, u],
+        method="Nelder-Mead",
+        options={"initial_simplex": simplex, "xatol": 1e-4, "fatol": 1e-6, "maxiter": 400},
+    )
+    if res.fun <= obj((x, u)):
+        x, u = res.x
+    x, u = min(max(x, 0.0), xmax), min(max(u, ulo), uhi)
+    return 100.0 * math.expm1(x), prior * math.exp(u)
 
 
 def friction(records: list[Record], problem: Problem) -> dict:
@@ -224,7 +302,7 @@ class State:
 
     def predict(self, key, params: SimParams) -> float:
         mo, m, p = key
-        return self.S.rpm(mo, m, params.ced, params.period, params.t_stall, p)
+        return self.S.rpm(mo, m, params.ced, params.period, params.t_stall, p, params.bulk_density)
 
     def best_record(self, key):
         """The successful run at *key* closest (by the surrogate) to the current

@@ -63,6 +63,20 @@ class Settings:
         Bulk density of the sand per moisture content [kg/m^3] (moist sand
         bulks, so the same mass stands higher); it sets each run's bed height.
         Empty: the simulator's default. The CLI reads ``labdata/bulk_density.csv``.
+        With ``calibrate_bulk`` these are the centres of the prior.
+    calibrate_bulk : bool
+        Calibrate the bulk density of each moist moisture jointly with its CED
+        (stage 3), with a Gaussian prior centred on ``bulk_density`` of relative
+        standard deviation ``bulk_prior_rel``. The dry bulk density stays the
+        input (it is the reference that sets where the dry paddle first feels
+        the sand). False: the bulk densities are fixed inputs.
+    bulk_prior_rel : float
+        Relative standard deviation of the bulk-density prior [1]: 0.10 covers
+        the published bulking of fine and medium sands (15-30 % at 2-4 %
+        moisture, i.e. +-7 % around the table's value) with room for a stirred
+        bed that is looser than a poured one.
+    bulk_bounds : tuple
+        Search bounds of the bulk density, as fractions of the prior centre.
     """
 
     t_stall_guess: float = 5.0
@@ -77,6 +91,14 @@ class Settings:
     bed_scatter_rpm: float = 0.0
     robust_scale: float = 2.0
     bulk_density: dict = field(default_factory=dict)
+    calibrate_bulk: bool = False
+    bulk_prior_rel: float = 0.10
+    bulk_bounds: tuple = (0.6, 1.25)
+
+    def bulk_calibrated(self, moisture: float) -> bool:
+        """Whether the bulk density at *moisture* is calibrated (a moist
+        moisture with a prior centre, and ``calibrate_bulk``)."""
+        return self.calibrate_bulk and moisture > 0 and self.bulk_for(moisture) > 0
 
     def bulk_for(self, moisture: float) -> float:
         """Bulk density at *moisture* [kg/m^3], 0 (the simulator's default) if not given."""

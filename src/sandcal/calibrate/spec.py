@@ -39,6 +39,17 @@ RESULT: dict[str, Var] = {
     ),
     "ced": Var("J/m^3", "cohesion energy density (SJKR)", MO),
     "ced_se": Var("J/m^3", "standard error of ced", MO),
+    "bulk_density": Var(
+        "kg m-3",
+        "bulk density of the sand in the drum (calibrated where bulk_density_calibrated, "
+        "else the input; 0: the simulator's default)",
+        MO,
+    ),
+    "bulk_density_se": Var("kg m-3", "standard error of bulk_density (0 where it is an input)", MO),
+    "bulk_density_prior": Var(
+        "kg m-3", "input bulk density (labdata): the prior centre where it is calibrated", MO
+    ),
+    "bulk_density_calibrated": Var("1", "1 where bulk_density is calibrated", MO),
     "period_run": Var(
         "s",
         "drive period from run r's baseline (mean over the moistures' sessions of run r)",

@@ -21,6 +21,19 @@ def _study_value(ds, name, **sel) -> float:
     return float(ds[name].sel(**sel)) if name in ds else math.nan
 
 
+def _bulk_text(s) -> str:
+    """``1234 ± 56 (prior 1300)`` where calibrated, ``1550 (input)`` else."""
+    if "bulk_density" not in s:
+        return "-"
+    b = float(s.bulk_density)
+    if b <= 0:
+        return "default (input)"
+    if int(s.bulk_density_calibrated):
+        prior = float(s.bulk_density_prior)
+        return f"{_pm(b, float(s.bulk_density_se), '.0f')} (prior {prior:.0f})"
+    return f"{b:.0f} (input)"
+
+
 def summary(ds: xr.Dataset) -> str:
     """The calibrated parameters beside the study's, the best mappings, model
     against experiment, the DEM runs and any failed run, as text."""
@@ -32,12 +45,14 @@ def summary(ds: xr.Dataset) -> str:
             f" {_pm(float(s.t_stall), float(s.t_stall_se), '.3f'):>18}"
             f" {_study(_study_value(ds, 'study_period', point=p), '.2f'):>14}"
         )
-    lines.append(f"{'moisture [%]':>12} {'CED [J/m^3]':>18} {'study CED':>14}")
+    lines.append(
+        f"{'moisture [%]':>12} {'CED [J/m^3]':>18} {'study CED':>14} {'bulk density [kg/m^3]':>24}"
+    )
     for m in ds["moisture"].values:
         s = ds.sel(moisture=m)
         lines.append(
             f"{m:12g} {_pm(float(s.ced), float(s.ced_se), '.0f'):>18}"
-            f" {_study(_study_value(ds, 'study_ced', moisture=m), '.0f'):>14}"
+            f" {_study(_study_value(ds, 'study_ced', moisture=m), '.0f'):>14} {_bulk_text(s):>24}"
         )
     a = ds.attrs
     best = json.loads(a.get("best_mapping", "{}"))

@@ -1,9 +1,20 @@
 """The surrogate of the sand torque that steers the search.
 
 Every run returns the steady sand torque at its steady speed; a small monotone
-surrogate ``T_s(w; m, E) = A(m, E) (1 + beta w)``, anchored per mass and
-moisture to the runs made there, turns the torque balance into a closed-form
-rpm prediction for any drive.
+surrogate ``T_s(w; m, E, rho) = A(m, E, rho) (1 + beta w)``, anchored per mass
+and moisture to the runs made there, turns the torque balance into a
+closed-form rpm prediction for any drive.
+
+The bulk density ``rho`` of the bed enters as its height and its weight: a
+bed of mass ``m`` at ``rho`` stands as high as ``m_eq = m RHO_REF / rho`` of
+the reference sand, and weighs ``f = rho / RHO_REF`` times as much per volume,
+so ``A = f exp(a0) X^a1 (1 + g E/CED_SCALE)`` with the immersion
+``X = ONSET_WIDTH softplus((m_eq/M_REF - s)/ONSET_WIDTH)``: the bed loads the
+paddle from an onset mass ``s M_REF`` of the reference sand on (the paddle's
+lower edge stands above the floor), smoothly. A looser (moist) bed shifts the
+onset to a smaller mass, while cohesion scales the torque at every mass: the
+two leave different signatures over the masses, which is what lets stage 3
+tell a bulk density from a CED. The anchors correct the level.
 """
 
 from __future__ import annotations
@@ -18,13 +29,29 @@ from .settings import RAD_PER_RPM, omega
 M_REF = 10.0  # reference mass of the surrogate [kg]
 CED_SCALE = 1.0e4  # CED scale of the surrogate [J/m^3]
 BETA_MIN = -0.01  # lowest relative speed slope of the sand torque [s/rad]
+RHO_REF = 1550.0  # reference bulk density of the surrogate [kg/m^3] (any constant works)
+ONSET_WIDTH = 0.05  # width of the smooth onset of immersion, in units of M_REF [1]
+ONSET_PRIOR = (0.3, 0.4)  # prior (centre, sd) of the onset s [1]
+ONSET_MAX = 1.2  # upper bound of s [1]
+
+
+def immersion(x, s):
+    """Smooth ``max(x - s, 0)``: ``ONSET_WIDTH softplus((x - s)/ONSET_WIDTH)``."""
+    z = (np.asarray(x, float) - s) / ONSET_WIDTH
+    return ONSET_WIDTH * np.logaddexp(0.0, z)
+
+
+def bulk_factor(bulk):
+    """``rho / RHO_REF``; a bulk density of 0 (the simulator's default) counts as RHO_REF."""
+    return np.where(np.asarray(bulk) > 0, np.asarray(bulk, float) / RHO_REF, 1.0)
 
 
 class Surrogate:
     """Monotone surrogate of the sand torque, fitted to every successful run.
 
-    ``T_s(w; m, E) = exp(a0) (m/M_REF)^a1 (1 + g E/CED_SCALE) (1 + beta w) * k[group, m]``
-    with ``a1, g >= 0`` and ``beta >= BETA_MIN`` (a granular bed may resist less at
+    ``T_s(w; m, E, rho) = f exp(a0) X^a1 (1 + g E/CED_SCALE) (1 + beta w) * k[group, m]``
+    with ``f = rho/RHO_REF`` and the immersion ``X`` (see the module notes),
+    ``a1, g >= 0`` and ``beta >= BETA_MIN`` (a granular bed may resist less at
     higher speed; the bound keeps the torque balance single-valued at rig speeds);
     ``k`` is the mean ratio of the measured to the
     fitted torque over the runs of the same moisture group and mass (falling
@@ -35,7 +62,7 @@ class Surrogate:
 
     def __init__(self, records: list[Record], friction: dict, t_guess: float):
         self.friction = friction  # point -> c [N m s], plus None -> global
-        self.q = np.array([math.log(max(t_guess, 1e-6) * 0.5), 2.0, 1.0, 0.0])
+        self.q = np.array([math.log(max(t_guess, 1e-6) * 0.5), 2.0, 1.0, 0.0, ONSET_PRIOR[0]])
         self.corr: dict = {}
         self.n = 0
         self._fit(records, t_guess)
@@ -44,8 +71,10 @@ class Surrogate:
         return self.friction.get(point, self.friction.get(None, 0.0))
 
     @staticmethod
-    def _A(q, m, ced):
-        return np.exp(q[0] + q[1] * np.log(m / M_REF)) * (1.0 + q[2] * ced / CED_SCALE)
+    def _A(q, m, ced, bulk=0.0):
+        f = bulk_factor(bulk)
+        x = immersion(m / (f * M_REF), q[4])
+        return f * np.exp(q[0] + q[1] * np.log(x)) * (1.0 + q[2] * ced / CED_SCALE)
 
     def _fit(self, records, t_guess):
         from scipy.optimize import least_squares
@@ -64,9 +93,9 @@ class Surrogate:
                     t = p.t_stall * (1 - w / w0) - c * w
                 if t <= 0:
                     continue
-                rows.append((p.mass, p.ced, w, t, False, r))
+                rows.append((p.mass, p.ced, w, t, False, r, p.bulk_density))
             else:
-                rows.append((p.mass, p.ced, 0.0, p.t_stall, True, r))
+                rows.append((p.mass, p.ced, 0.0, p.t_stall, True, r, p.bulk_density))
         self.n = len(rows)
         if not rows:
             return
@@ -75,12 +104,13 @@ class Surrogate:
         w = np.array([x[2] for x in rows])
         t = np.array([x[3] for x in rows])
         st = np.array([x[4] for x in rows])
+        rho = np.array([x[6] for x in rows], float)
         s_log = 0.03
-        prior_c = np.array([math.log(t_guess * 0.5), 2.0, 1.0, 0.0])
-        prior_s = np.array([5.0, 3.0, 3.0, 0.05])
+        prior_c = np.array([math.log(t_guess * 0.5), 2.0, 1.0, 0.0, ONSET_PRIOR[0]])
+        prior_s = np.array([5.0, 3.0, 3.0, 0.05, ONSET_PRIOR[1]])
 
         def resid(q):
-            model = np.log(self._A(q, m, e) * (1 + q[3] * w))
+            model = np.log(self._A(q, m, e, rho) * (1 + q[3] * w))
             r = (np.log(t) - model) / s_log
             r = np.where(st, np.minimum(0.0, model - np.log(t)) / s_log, r)
             return np.concatenate([r, (q - prior_c) / prior_s])
@@ -91,15 +121,18 @@ class Surrogate:
         else:
             q0[0] = float(np.log(np.max(t)) + 0.5)
         fit = least_squares(
-            resid, q0, bounds=([-30, 0.0, 0.0, BETA_MIN], [30, 10.0, 100.0, 1.0]), method="trf"
+            resid,
+            q0,
+            bounds=([-30, 0.0, 0.0, BETA_MIN, 0.0], [30, 10.0, 100.0, 1.0, ONSET_MAX]),
+            method="trf",
         )
         self.q = fit.x
         # anchoring: log-ratio measured/fitted per (group, mass), linear in w
         acc: dict = {}
-        for mm, ee, ww, tt, stalled, r in rows:
+        for mm, ee, ww, tt, stalled, r, rr in rows:
             if stalled:
                 continue
-            ratio = math.log(tt) - float(np.log(self._A(self.q, mm, ee) * (1 + self.q[3] * ww)))
+            ratio = math.log(tt) - float(np.log(self._A(self.q, mm, ee, rr) * (1 + self.q[3] * ww)))
             groups = {tag[0] for tag in r.tags if tag[1] == mm} or {None}
             for g in groups:
                 acc.setdefault((g, mm), []).append((ww, ratio))
@@ -114,32 +147,38 @@ class Surrogate:
     def _corr(self, group, mass):
         return self.corr.get((group, mass), self.corr.get((0.0, mass), (0.0, 0.0, 0.0, 0.0, 0.0)))
 
-    def torque(self, group, mass, ced, w):
-        """Sand torque [N m] at shaft speed *w* [rad/s]."""
+    def torque(self, group, mass, ced, w, bulk=0.0):
+        """Sand torque [N m] at shaft speed *w* [rad/s] for a bed of bulk density
+        *bulk* [kg/m^3] (0: the simulator's default)."""
         if mass <= 0:
             return 0.0
         a, b, wm, lo, hi = self._corr(group, mass)
         k = a + b * (min(max(w, lo), hi) - wm)
-        return float(self._A(self.q, mass, ced)) * (1 + self.q[3] * w) * math.exp(k)
+        q = self.q
+        f = bulk / RHO_REF if bulk > 0 else 1.0  # scalar form of _A (called in loops)
+        z = (mass / (f * M_REF) - q[4]) / ONSET_WIDTH
+        x = ONSET_WIDTH * (z + math.log1p(math.exp(-z)) if z > 0 else math.log1p(math.exp(z)))
+        amp = f * math.exp(q[0] + q[1] * math.log(max(x, 1e-300))) * (1.0 + q[2] * ced / CED_SCALE)
+        return amp * (1 + q[3] * w) * math.exp(k)
 
-    def torque0(self, group, mass, ced):
+    def torque0(self, group, mass, ced, bulk=0.0):
         """Sand torque at zero speed [N m] (the stall threshold)."""
-        return self.torque(group, mass, ced, 0.0)
+        return self.torque(group, mass, ced, 0.0, bulk)
 
-    def rpm(self, group, mass, ced, period, t_stall, point) -> float:
+    def rpm(self, group, mass, ced, period, t_stall, point, bulk=0.0) -> float:
         """Predicted steady rpm [1/min]: the torque balance solved by Newton steps
         on the locally linearised sand torque."""
         w0 = 2 * math.pi / period
         c = self.c(point)
         if mass <= 0:
             return t_stall / (t_stall / w0 + c) / RAD_PER_RPM
-        if self.torque0(group, mass, ced) >= t_stall:
+        if self.torque0(group, mass, ced, bulk) >= t_stall:
             return 0.0
         w = 0.5 * w0
         for _ in range(8):
-            t0 = self.torque(group, mass, ced, w)
+            t0 = self.torque(group, mass, ced, w, bulk)
             h = 1e-4 * max(w, 1.0)
-            t1 = (self.torque(group, mass, ced, w + h) - t0) / h
+            t1 = (self.torque(group, mass, ced, w + h, bulk) - t0) / h
             t1 = max(t1, -0.5 * (t_stall / w0 + c))
             w_new = (t_stall - t0 + t1 * w) / (t_stall / w0 + c + t1)
             w_new = min(max(w_new, 0.0), w0)

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import logging
 import math
+from dataclasses import replace
 
 import numpy as np
 
@@ -19,19 +20,23 @@ log = logging.getLogger(__name__)
 
 
 def parameter_errors(st: State):
-    """Standard errors of T_stall(p), period(p), CED(moisture) by linear error
-    propagation of every target's error (target se and DEM noise) through the
-    whole solve, scaled by sqrt(max(1, reduced chi^2)) of each stage."""
+    """Standard errors of T_stall(p), period(p), CED(moisture) and the calibrated
+    bulk densities by linear error propagation of every target's error (target
+    se and DEM noise) and of each bulk-density prior through the whole solve,
+    scaled by sqrt(max(1, reduced chi^2)) of each stage."""
     y, ybase, sig = st.weights()
-    theta = solve(st.problem, st.S, y, ybase, sig, st.settings, st.theta, st.wet_open)
+    sets = st.settings
+    theta = solve(st.problem, st.S, y, ybase, sig, sets, st.theta, st.wet_open)
     names = [("t_stall", p) for p in st.problem.points] + [("period", p) for p in st.problem.points]
     names += [("ced", m) for m in st.problem.moistures]
+    bulk_m = [m for m in st.problem.moistures if m in theta.bulk]
+    names += [("bulk", m) for m in bulk_m]
 
     def vec(th):
         return np.array([getattr(th, n)[k] for n, k in names])
 
-    def solved(yy, bb):
-        return vec(solve(st.problem, st.S, yy, bb, sig, st.settings, theta, st.wet_open, True))
+    def solved(yy, bb, settings=sets):
+        return vec(solve(st.problem, st.S, yy, bb, sig, settings, theta, st.wet_open, True))
 
     def shifted(d, key, h):
         out = dict(d)
@@ -50,6 +55,15 @@ def parameter_errors(st: State):
         h = 0.25 * max(st.problem.base_se[p], 1e-3)
         d = (solved(y, shifted(ybase, p, h)) - solved(y, shifted(ybase, p, -h))) / (2 * h)
         var += (d * st.problem.base_se[p]) ** 2
+    for m in bulk_m:  # each prior is a datum of standard error bulk_prior_rel * centre
+        sd = sets.bulk_prior_rel * sets.bulk_for(m)
+        h = 0.25 * sd
+
+        def moved(dh, m=m):
+            return replace(sets, bulk_density={**sets.bulk_density, m: sets.bulk_for(m) + dh})
+
+        d = (solved(y, ybase, moved(h)) - solved(y, ybase, moved(-h))) / (2 * h)
+        var += (d * sd) ** 2
     se = np.sqrt(var)
     # chi^2 per stage on the surrogate at the solution
     chi = {}
@@ -58,17 +72,23 @@ def parameter_errors(st: State):
     for m in st.problem.moistures:
         if m > 0:
             keys = [k for k in y if k[0] == m and k[1] > 0]
-            chi[m] = chi2(st, theta, keys, y, sig, n_par=1)
+            prior = []
+            if m in theta.bulk:
+                centre = sets.bulk_for(m)
+                prior = [(theta.bulk[m] - centre) / (sets.bulk_prior_rel * centre)]
+            chi[m] = chi2(st, theta, keys, y, sig, n_par=1 + len(prior), extra=prior)
     out = {}
     for (n, k), s in zip(names, se, strict=True):
-        scale = math.sqrt(max(1.0, chi["dry"] if n != "ced" else chi.get(k, 1.0)))
+        scale = math.sqrt(max(1.0, chi["dry"] if n in ("t_stall", "period") else chi.get(k, 1.0)))
         if n == "ced" and k == 0.0:
             s = 0.0
         out[(n, k)] = float(s * scale)
     return theta, out, chi
 
 
-def chi2(st, theta, keys, y, sig, n_par):
+def chi2(st, theta, keys, y, sig, n_par, extra=()):
+    """Reduced chi^2 of *keys* on the surrogate at *theta*; *extra* are further
+    standardized residuals (a prior) that count as data."""
     if not keys:
         return 1.0
     r = [
@@ -81,6 +101,7 @@ def chi2(st, theta, keys, y, sig, n_par):
                     theta.period[k[2]],
                     theta.t_stall[k[2]],
                     k[2],
+                    theta.bulk.get(k[0], st.settings.bulk_for(k[0])),
                 )
                 - y[k]
             )
@@ -89,7 +110,8 @@ def chi2(st, theta, keys, y, sig, n_par):
         ** 2
         for k in keys
     ]
-    dof = max(len(keys) - n_par, 1)
+    r += [z * z for z in extra]
+    dof = max(len(r) - n_par, 1)
     return float(sum(r) / dof)
 
 
@@ -222,6 +244,20 @@ def flag_undefined(theta, se: dict, settings) -> list[str]:
             )
             se[("ced", m)] = float("nan")
             at_bound.append(f"ced {m:g} % (lower bound)")
+    for m, b in theta.bulk.items():
+        centre = settings.bulk_for(m)
+        lo, hi = (f * centre for f in settings.bulk_bounds)
+        if b <= lo * 1.005 or b >= hi * 0.995:
+            log.warning(
+                "bulk density at %g %% is at a search bound (%.0f kg/m^3, bounds %.0f-%.0f): "
+                "its standard error is undefined",
+                m,
+                b,
+                lo,
+                hi,
+            )
+            se[("bulk", m)] = float("nan")
+            at_bound.append(f"bulk_density {m:g} %")
     for (name, key), v in list(se.items()):
         fixed = name == "ced" and key == 0.0  # CED = 0 for dry sand by definition
         if not fixed and np.isfinite(v) and v <= 0.0:

@@ -71,7 +71,13 @@ def add_arguments(p):
         default=None,
         metavar="CSV",
         help="bulk density of the sand per moisture content, sets each bed's height "
-        "(default labdata/bulk_density.csv; replace it with your measurement)",
+        "(default labdata/bulk_density.csv; replace it with your measurement); the moist "
+        "values are the centres of a prior and are calibrated with the CED",
+    )
+    p.add_argument(
+        "--fixed-bulk-density",
+        action="store_true",
+        help="do not calibrate the moist bulk densities: use the table's values as they are",
     )
     p.add_argument(
         "--dry-run",
@@ -118,6 +124,7 @@ def run(args) -> int:
         t_stall_guess=args.t_stall_guess,
         seed=args.seed,
         bulk_density=args.bulk_density,
+        calibrate_bulk=not args.fixed_bulk_density,
     )
     if args.dry_run:
         rows = pipeline.calibration_plan(args.processed, args.simulator, **kw)
