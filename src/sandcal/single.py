@@ -100,6 +100,21 @@ def _from_calibration(cal, name: str, dim: str, x: float, unit: str) -> tuple[fl
     return float(vals[i]), f"nearest calibrated point {grid[i]:g} {unit} (no usable mapping)"
 
 
+def _calibrated_bulk(calibration, moisture: float) -> float | None:
+    """The bulk density [kg/m^3] that *calibration* calibrated at *moisture*, or None."""
+    if calibration is None or not Path(calibration).is_file():
+        return None
+    from .io.calibration import open_calibration
+
+    cal = open_calibration(calibration)
+    if "bulk_density_calibrated" not in cal or moisture not in cal["moisture"].values:
+        return None
+    row = cal.sel(moisture=moisture)
+    if not int(row["bulk_density_calibrated"]):
+        return None
+    return float(row["bulk_density"])
+
+
 def _bulk_density(path, moisture: float) -> tuple[float, str]:
     from .io.labdata import bulk_density_table
 
@@ -138,8 +153,9 @@ def conditions(
         ``calibration.nc``; needed only where a value is not set by hand (and
         then *pressure* is needed for the drive).
     bulk_density : path, optional
-        CSV of the bulk density per moisture (default ``labdata/bulk_density.csv``
-        where it exists, else the simulator's default).
+        CSV of the bulk density per moisture. Not given: the bulk density that
+        *calibration* calibrated at this moisture, where it did, else
+        ``labdata/bulk_density.csv`` where it exists, else the simulator's default.
 
     Raises
     ------
@@ -188,7 +204,11 @@ def conditions(
             ced, sources["ced"] = _from_calibration(cal, "ced", "moisture", moisture, "%")
         for k in missing:
             sources[k] += f" ({Path(calibration)})"
-    rho, sources["bulk_density"] = _bulk_density(bulk_density, moisture)
+    rho = _calibrated_bulk(calibration, moisture) if bulk_density is None else None
+    if rho is not None:
+        sources["bulk_density"] = f"calibrated ({Path(calibration)})"
+    else:
+        rho, sources["bulk_density"] = _bulk_density(bulk_density, moisture)
     return Conditions(
         moisture=float(moisture),
         mass=float(mass),

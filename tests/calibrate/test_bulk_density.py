@@ -1,0 +1,133 @@
+"""Calibrating the moist bulk density with the CED (stage 3): the surrogate's
+height-and-weight form against its formula, and recovery of a known answer
+from the stand-in, whose static torque has an onset mass like the DEM bed."""
+
+import math
+
+import numpy as np
+import pytest
+
+from sandcal.calibrate import Settings, calibrate, summary
+from sandcal.calibrate.surrogate import (
+    ONSET_WIDTH,
+    RHO_REF,
+    Surrogate,
+    bulk_factor,
+    immersion,
+)
+from sandcal.standin import DEFAULT_TRUTH, StandIn, Truth, make_targets
+
+PRIOR = {0.0: 1550.0, 2.0: 1318.0, 4.0: 1290.0}
+TRUTH = Truth(
+    DEFAULT_TRUTH.period,
+    DEFAULT_TRUTH.t_stall,
+    DEFAULT_TRUTH.ced,
+    {0.0: 1550.0, 2.0: 1200.0, 4.0: 1150.0},  # looser than the prior: 9 % and 11 %
+)
+#: the bed reaches the paddle from 5 kg of the reference sand on
+SIM = StandIn(onset_mass=5.0, k_static=0.03)
+
+
+def test_immersion_is_a_smooth_max():
+    x = np.array([0.0, 0.3, 0.9, 1.5])
+    s = 0.5
+    assert np.allclose(immersion(x, s)[[0, 3]], [0.0, 1.0], atol=1e-4)  # far from the onset
+    assert immersion(s, s) == pytest.approx(ONSET_WIDTH * math.log(2.0))  # softplus(0)
+    assert np.all(np.diff(immersion(x, s)) > 0)
+
+
+def test_surrogate_sees_a_bed_by_its_height_and_weight():
+    """A(m, E, rho) = f A(m/f, E, RHO_REF), f = rho/RHO_REF: the bed of mass m at
+    rho stands as high as m/f of the reference sand and weighs f times as much."""
+    q = np.array([0.2, 2.3, 1.5, 0.0, 0.4])
+    for m, e, rho in ((10.0, 0.0, 1300.0), (7.5, 12000.0, 1150.0), (12.5, 500.0, 1550.0)):
+        f = rho / RHO_REF
+        assert Surrogate._A(q, m, e, rho) == pytest.approx(f * Surrogate._A(q, m / f, e, RHO_REF))
+    assert bulk_factor(0.0) == 1.0  # 0: the simulator's default counts as the reference
+    # the scalar path of torque() is the array formula
+    s = Surrogate([], {None: 0.0}, 3.0)
+    s.q = q
+    assert s.torque(2.0, 10.0, 5000.0, 0.0, 1300.0) == pytest.approx(
+        float(Surrogate._A(q, 10.0, 5000.0, 1300.0))
+    )
+
+
+@pytest.fixture(scope="module")
+def targets():
+    return make_targets(SIM, TRUTH, seed=0)
+
+
+@pytest.fixture(scope="module")
+def calibrated(targets):
+    return calibrate(targets, SIM, settings=Settings(bulk_density=PRIOR, calibrate_bulk=True))
+
+
+def test_calibrated_bulk_density_and_ced_recover_the_truth(calibrated):
+    ds = calibrated
+    assert ds["bulk_density_calibrated"].values.tolist() == [0, 1, 1]
+    assert float(ds.bulk_density.sel(moisture=0.0)) == 1550.0  # the dry value is the input
+    assert float(ds.bulk_density_se.sel(moisture=0.0)) == 0.0
+    for m in (2.0, 4.0):
+        row = ds.sel(moisture=m)
+        assert float(row.bulk_density_prior) == PRIOR[m]
+        for name, true in (("bulk_density", TRUTH.bulk_density[m]), ("ced", TRUTH.ced[m])):
+            est, se = float(row[name]), float(row[f"{name}_se"])
+            assert np.isfinite(se) and se > 0
+            assert abs(est - true) < 3 * se, (name, m, est, se, true)
+    assert json_list(ds.attrs["at_search_bound"]) == []
+    text = summary(ds)
+    assert f"(prior {PRIOR[2.0]:.0f})" in text and "1550 (input)" in text
+
+
+def test_a_fixed_wrong_bulk_density_biases_the_ced(targets, calibrated):
+    """With the bulk density fixed at the (too dense) prior, the CED has to make up
+    for the bed that stands too low: it lands many standard errors off the truth."""
+    fixed = calibrate(targets, SIM, settings=Settings(bulk_density=PRIOR))
+    assert fixed["bulk_density_calibrated"].values.tolist() == [0, 0, 0]
+    assert float(fixed.bulk_density.sel(moisture=2.0)) == PRIOR[2.0]
+    z = [
+        abs(float(fixed.ced.sel(moisture=m)) - TRUTH.ced[m]) / float(fixed.ced_se.sel(moisture=m))
+        for m in (2.0, 4.0)
+    ]
+    assert max(z) > 3.0
+    # the joint calibration's CED errors are wider (the bulk density and the CED
+    # trade off) and honest: its z-scores are the smaller ones
+    for m, zf in zip((2.0, 4.0), z, strict=True):
+        row = calibrated.sel(moisture=m)
+        assert float(row.ced_se) > float(fixed.ced_se.sel(moisture=m))
+        assert abs(float(row.ced) - TRUTH.ced[m]) / float(row.ced_se) < zf
+
+
+def test_runs_use_the_calibrated_bulk_density_rounded_to_the_bulk_step(calibrated):
+    from sandcal.calibrate.search import BULK_STEP
+
+    used = calibrated["sim_bulk_density"].values
+    moist = used[(used > 0) & (used != PRIOR[0.0])]
+    assert moist.size > 0
+    assert np.allclose(moist / BULK_STEP, np.round(moist / BULK_STEP))
+    assert len(set(moist.tolist())) > 2  # the search moved the bulk density
+
+
+def json_list(text):
+    import json
+
+    return json.loads(text)
+
+
+def test_simulate_takes_the_calibrated_bulk_density(calibrated, tmp_path):
+    from pathlib import Path
+
+    from sandcal.io.calibration import write_calibration
+    from sandcal.single import conditions
+
+    path = tmp_path / "calibration.nc"
+    write_calibration(calibrated, path)
+    c = conditions(moisture=2.0, mass=10.0, pressure=400.0, calibration=path)
+    assert c.bulk_density == pytest.approx(float(calibrated.bulk_density.sel(moisture=2.0)))
+    assert c.sources["bulk_density"].startswith("calibrated")
+    # a table given by hand wins; the dry value is an input, so it comes from the table
+    table = Path(__file__).resolve().parents[2] / "labdata" / "bulk_density.csv"
+    c = conditions(moisture=2.0, mass=10.0, pressure=400.0, calibration=path, bulk_density=table)
+    assert c.bulk_density == 1318.0
+    c = conditions(moisture=0.0, mass=10.0, pressure=400.0, calibration=path, bulk_density=table)
+    assert c.bulk_density == 1550.0
