@@ -372,6 +372,8 @@ def test_calibration_sections_show_the_mappings_and_the_differences(calibrated):
     for m in cal["moisture"].values:
         ced, se = float(cal["ced"].sel(moisture=m)), float(cal["ced_se"].sel(moisture=m))
         assert f"{report.fmt(float(m))} {report.fmt(ced)} ± {report.fmt(se, 2)}" in maps
+        # the bulk densities of this calibration are inputs (the simulator's default)
+        assert "simulator default (input)" in maps
     best = __import__("json").loads(cal.attrs["best_mapping"])
     assert f"{best['period']} (best)" in maps
     assert "analytic stand-in simulator" in maps
@@ -391,6 +393,18 @@ def test_calibration_sections_show_the_mappings_and_the_differences(calibrated):
     assert f"{cal.sizes['sim']} simulations used" in text_of(page, "simulations")
     # before the calibration, the same sections say it is missing
     assert "Calibration has not been run yet" in text_of(build(), "model-vs-experiment")
+
+
+@pytest.mark.slow
+def test_a_calibrated_bulk_density_is_shown_with_its_error_and_prior(calibrated):
+    cal = calibrated.copy(deep=True)
+    cal["bulk_density"][:] = [1550.0, 1234.0, 1180.0]
+    cal["bulk_density_se"][:] = [0.0, 56.0, 61.0]
+    cal["bulk_density_prior"][:] = [1550.0, 1318.0, 1290.0]
+    cal["bulk_density_calibrated"][:] = [0, 1, 1]
+    maps = text_of(build(calibration=cal), "mappings")
+    assert f"{report.fmt(1550.0)} (input)" in maps
+    assert f"{report.fmt(1234.0)} ± {report.fmt(56.0, 2)} (prior {report.fmt(1318.0)})" in maps
 
 
 @pytest.mark.slow

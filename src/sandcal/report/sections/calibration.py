@@ -156,20 +156,35 @@ def _drive_table(cal) -> str:
     )
 
 
+def _bulk_cell(cal, m) -> str:
+    """The bulk density at *m*: ``value ± se (prior p)`` where calibrated, else ``value (input)``."""
+    if "bulk_density" not in cal:
+        return "–"
+    b = num(cal, "bulk_density", moisture=m)
+    if b <= 0:
+        return "simulator default (input)"
+    if int(num(cal, "bulk_density_calibrated", moisture=m)):
+        prior = fmt(num(cal, "bulk_density_prior", moisture=m))
+        return f"{pm(b, num(cal, 'bulk_density_se', moisture=m))} (prior {prior})"
+    return f"{fmt(b)} (input)"
+
+
 def _ced_table(cal) -> str:
-    """Stage 3: CED per moisture content, beside the study's."""
+    """Stage 3: CED (and the bulk density) per moisture content, beside the study's CED."""
     rows = [
         [
             coord_text(m),
             pm(num(cal, "ced", moisture=m), num(cal, "ced_se", moisture=m)),
             num(cal, "study_ced", moisture=m),
+            _bulk_cell(cal, m),
         ]
         for m in cal["moisture"].values
     ]
     return table(
-        ["moisture [%]", "CED ± se [J/m³]", "study's CED [J/m³]"],
+        ["moisture [%]", "CED ± se [J/m³]", "study's CED [J/m³]", "bulk density [kg/m³]"],
         rows,
-        caption="Cohesion energy density per moisture content (stage 3)",
+        caption="Cohesion energy density and bulk density of the bed per moisture content "
+        "(stage 3; a calibrated bulk density has a prior centred on labdata/bulk_density.csv)",
     )
 
 
