@@ -157,7 +157,7 @@ def _drive_table(cal) -> str:
 
 
 def _bulk_cell(cal, m) -> str:
-    """The bulk density at *m*: ``value ± se (prior p)`` where calibrated, else ``value (input)``."""
+    """The bulk density at *m*: ``value ± se (prior p)`` if calibrated, else ``value (input)``."""
     if "bulk_density" not in cal:
         return "–"
     b = num(cal, "bulk_density", moisture=m)
