@@ -34,6 +34,13 @@ class SimParams:
         Bulk density of the sand in the drum [kg/m^3] (per moisture content:
         moist sand bulks); it sets the bed height ``m / (rho_bulk pi R^2)``.
         0 takes the simulator's default.
+    start : str
+        Saved end state of an earlier run on the same bed to start from (a
+        warm start): the opaque id a simulator returns in
+        ``SimResult.extra["end_state"]``, resolved inside that simulator's
+        workdir. ``""`` (the default) starts from rest in the freshly settled
+        bed. :meth:`as_dict` leaves it out when empty, so the cache keys of
+        runs from rest are those they always had.
     """
 
     mass: float
@@ -43,9 +50,13 @@ class SimParams:
     seed: int = 1
     dt_scale: float = 1.0
     bulk_density: float = 0.0
+    start: str = ""
 
     def as_dict(self) -> dict:
-        return asdict(self)
+        d = asdict(self)
+        if not d["start"]:
+            del d["start"]
+        return d
 
 
 @dataclass
@@ -68,6 +79,10 @@ class SimResult:
     ``rpm`` is the steady mean shaft speed [1/min] with standard error
     ``rpm_se``; ``sand_torque`` [N m] is the mean resistance torque of the sand
     on the impeller (positive when it opposes rotation).
+
+    A simulator that saves end states puts the id of this run's end state in
+    ``extra["end_state"]``: pass it as ``SimParams.start`` to start a later
+    run from it (a warm start).
     """
 
     status: str
@@ -111,4 +126,24 @@ class Simulate(Protocol):
 
     def estimate_cost(self, params: SimParams) -> float:
         """Estimated wall time of one run [s]."""
+        ...
+
+
+class SimulateStages(Simulate, Protocol):
+    """A simulator that also runs the lab's protocol as one run (optional).
+
+    ``run_stages(params)`` steps one bed through the drives of *params* in
+    order. All share every field but ``period``, ``t_stall`` and ``start``;
+    ``params[0].start`` is where the first stage starts, and stage k > 0
+    starts from the end of stage k - 1 (its ``start`` is ignored). It returns
+    one result per stage that was attempted: all ``"ok"`` but possibly the
+    last, which may be ``"failed"`` or ``"interrupted"``; stages after it are
+    left out. Each ``"ok"`` result names its end state in
+    ``extra["end_state"]`` and its start in ``extra["start"]``.
+    """
+
+    def run_stages(self, params: list[SimParams]) -> list[SimResult]: ...
+
+    def has_state(self, state: str) -> bool:
+        """Whether the end state *state* can be started from."""
         ...

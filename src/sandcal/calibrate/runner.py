@@ -11,6 +11,13 @@ Only results are kept: ``"ok"`` runs and the model's own failures. An
 *interrupted* run (stopped from outside, see :class:`~sandcal.seam.SimResult`)
 is never stored nor retried; the calibration stops (:class:`~sandcal.errors.Interrupted`)
 and the next call runs it again.
+
+Staged runs (the lab's protocol as one run, :meth:`Runner.run_chains`): a
+chain of requests on one bed runs as one simulation when the simulator has
+``run_stages``, else one call per stage from rest. Each stage is cached under
+the key of its own :class:`~sandcal.seam.SimParams` with ``start`` = the end
+state of the stage before (``extra["end_state"]``), so a later warm start
+from that state is a cache hit, and a rerun of the chain is all cache hits.
 """
 
 from __future__ import annotations
@@ -137,11 +144,14 @@ def _round(x: float, sig: int = 6) -> float:
     return float(f"{x:.{sig}g}")
 
 
-def make_params(mass, ced, period, t_stall, seed=1, dt_scale=1.0, bulk_density=0.0) -> SimParams:
+def make_params(
+    mass, ced, period, t_stall, seed=1, dt_scale=1.0, bulk_density=0.0, start=""
+) -> SimParams:
     """SimParams with the drive rounded to 6 significant digits (stable cache keys).
 
     An empty drum has no bed: its CED and bulk density are 0, so the no-sand
-    runs are shared by all moisture contents."""
+    runs are shared by all moisture contents. *start* is the end state to
+    start from (``""``: from rest; see :class:`~sandcal.seam.SimParams`)."""
     return SimParams(
         mass=float(mass),
         ced=_round(float(ced)) if mass > 0 else 0.0,
@@ -150,6 +160,7 @@ def make_params(mass, ced, period, t_stall, seed=1, dt_scale=1.0, bulk_density=0
         seed=int(seed),
         dt_scale=float(dt_scale),
         bulk_density=_round(float(bulk_density)) if mass > 0 else 0.0,
+        start=str(start),
     )
 
 
@@ -250,6 +261,24 @@ class Runner:
                 f"at mass {rec.params.mass:g} kg: {rec.result.reason}"
             )
         return out
+
+    def run_chains(
+        self, chains: list[list[tuple[SimParams, set, str]]], desc="staged simulations"
+    ) -> list[Record]:
+        """Run (or fetch from the cache) chains of requests, each the lab's
+        protocol on one bed: stage k starts from the end of stage k - 1.
+
+        Each chain is a list of ``(params, tags, stage)`` in the order of the
+        drives (increasing pressure); the params of a chain differ only in
+        ``period`` and ``t_stall`` (and the first one's ``start``). A
+        simulator with ``run_stages`` runs each chain as one simulation;
+        another runs each stage from rest. Returns every stage's record (see
+        :mod:`sandcal.calibrate.staged`); raises :class:`Interrupted` like
+        :meth:`run`.
+        """
+        from .staged import run_chains
+
+        return run_chains(self, chains, desc)
 
     def _cached_retry(self, rec: Record, todo: list) -> list[Record]:
         if rec.params.dt_scale <= 0.5 or rec.retry_of:

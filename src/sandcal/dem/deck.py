@@ -16,7 +16,7 @@ from importlib import resources
 
 import numpy as np
 
-TEMPLATES = ("fill.in", "run.in", "contact.in")
+TEMPLATES = ("fill.in", "run.in", "stage.in", "contact.in")
 
 
 class DeckTemplate(string.Template):
@@ -82,7 +82,9 @@ COMMENTS = {
     "k_se": "window means must agree within k_se standard errors",
     "rtol": "... or within this fraction",
     "atol": "... or within this many rpm",
-    "t_check": "earliest stop [s]",
+    "t_check": "earliest stop [s] (stage time)",
+    "stage": "stage of the lab's protocol (one drive)",
+    "state_out": "end state of this stage (write_restart)",
     "n_max": "maximum number of steps",
     "n_sand": "sand spheres",
     "seed": "random seed of the insertion",
@@ -103,6 +105,34 @@ def header(values: dict[str, object], comments: dict[str, str] | None = None) ->
         c = f"  # {comments[k]}" if k in comments else ""
         lines.append(f"variable        {k:<{width}} {style} {_fmt(v)}{c}")
     return "\n".join(lines)
+
+
+def stages_block(stages: list[dict[str, object]], stage_file: str = "stage.in") -> str:
+    """``@stages`` of ``run.in``: per stage, its ``variable`` lines and ``include stage.in``.
+
+    Parameters
+    ----------
+    stages : list of dict
+        In order, one per stage: ``stage``, ``T_stall`` [N m], ``w0`` [rad/s],
+        ``t_check`` [s], ``n_max`` [steps], ``state_out`` (path of its end
+        state) and, for the comment only, ``period`` [s] and ``warm`` (bool).
+    stage_file : str
+        The included stage deck.
+    """
+    blocks = []
+    n = len(stages)
+    for st in stages:
+        start = "warm: from the end of the stage before" if st["warm"] else "from rest"
+        if st["warm"] and st["stage"] == 1:
+            start = "warm: from the saved end state ${bed_file}"
+        values = {k: st[k] for k in ("stage", "T_stall", "w0", "t_check", "n_max", "state_out")}
+        blocks.append(
+            f"# ==== stage {st['stage']} of {n}: period {_fmt(st['period'])} s, "
+            f"T_stall {_fmt(st['T_stall'])} N m ({start}) ====\n"
+            + header(values).split("\n", 1)[1]
+            + f"\ninclude         {stage_file}"
+        )
+    return "\n\n".join(blocks)
 
 
 def render(name: str, **blocks: str) -> str:

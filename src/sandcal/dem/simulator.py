@@ -4,23 +4,23 @@
 bed, renders ``templates/run.in`` with the run's numbers, runs it with
 ``mpirun -np N lmp`` in a subprocess, turns the ``fix ave/time`` output into a
 netCDF time series and applies the steady-state rule (:mod:`.steady`).
+
+``Simulator.run_stages([SimParams, ...])`` runs the lab's protocol as one run:
+one bed stepped through several drives in order, one ``run`` per stage
+(:mod:`.stages`). A single run is a staged run of one stage. Every stage saves
+its end state; ``SimParams.start`` starts a run from one (a warm start).
 """
 
 from __future__ import annotations
 
 import contextlib
 import fcntl
-import hashlib
 import json
 import logging
 import math
 import os
-import signal
 import time
 from pathlib import Path
-
-import numpy as np
-import xarray as xr
 
 from ..io.atomic import write_netcdf_atomic, write_text_atomic
 from ..io.lammps import read_ave_time
@@ -28,19 +28,14 @@ from ..progress import progress
 from ..seam import SimParams, SimResult
 from . import config as cf
 from . import deck, engine
-from .steady import SteadyRule, steady_state, window_stats
+from . import result as rs
+from . import stages as sg
+from .result import FillFailed, series_dataset
+from .steady import SteadyRule
 
 log = logging.getLogger(__name__)
 
-SERIES_VARS = {
-    # column in series.dat -> (netCDF name, units, long_name)
-    "rpm": ("rpm", "1/min", "impeller shaft speed"),
-    "T_motor": ("motor_torque", "N m", "air-motor torque on the shaft"),
-    "T_sand": ("sand_torque", "N m", "resistance torque of the sand on the impeller"),
-    "T_fric": ("friction_torque", "N m", "bearing friction torque"),
-    "power": ("power", "W", "motor shaft power"),
-    "ke": ("kinetic_energy", "J", "kinetic energy of sand and impeller"),
-}
+__all__ = ["Simulator", "series_dataset"]
 
 
 class Simulator:
@@ -110,21 +105,55 @@ class Simulator:
         return float(cost)
 
     def __call__(self, params: SimParams) -> SimResult:
+        return self.run_stages([params])[0]
+
+    def run_stages(self, params: list[SimParams]) -> list[SimResult]:
+        """Run the lab's protocol on one bed: the drives of *params* in order.
+
+        Stage 1 starts from ``params[0].start`` (``""``: from rest in the
+        settled bed); stage k > 1 from the end state of stage k - 1. Returns
+        one result per stage attempted: all ``"ok"`` but possibly the last
+        (``"failed"`` or ``"interrupted"``); stages after a failed or
+        interrupted one are left out. Each ok stage names its end state
+        (``extra["end_state"]``) and its start (``extra["start"]``); its
+        ``workdir`` is ``runs/<end_state>/``, the folder a single run with
+        those params (and that start) would have.
+
+        Raises
+        ------
+        ValueError
+            When the stages are not all on one bed (see :func:`.stages.check_chain`).
+        """
+        params = sg.check_chain(params)
         t0 = time.perf_counter()
-        key = _hash({"params": params.as_dict(), "identity": self.identity()})
+        key, stages = sg.plan(params, self.identity(), self.workdir / "runs")
         rundir = self.workdir / "runs" / key
-        rundir.mkdir(parents=True, exist_ok=True)
+        for folder in {rundir, *(st.folder for st in stages)}:
+            folder.mkdir(parents=True, exist_ok=True)
         try:
-            res = self._run(params, rundir)
+            results = self._run(stages, rundir)
         except KeyboardInterrupt:
             raise
         except Exception as exc:  # a bug or IO problem must not look like a result
             log.exception("DEM run failed in %s", rundir)
-            res = SimResult(status="failed", reason=f"{type(exc).__name__}: {exc}")
-        res.workdir = str(rundir)
-        res.wall_s = time.perf_counter() - t0
-        write_text_atomic(rundir / "result.json", json.dumps(_jsonable(res.as_dict()), indent=1))
-        return res
+            results = [SimResult(status="failed", reason=f"{type(exc).__name__}: {exc}")]
+        wall = time.perf_counter() - t0
+        shares = _shares([r.extra.get("lammps_wall_s", 0.0) for r in results])
+        for st, res, share in zip(stages, results, shares, strict=False):
+            res.workdir = str(st.folder)
+            res.wall_s = wall * share
+            if len(stages) > 1:
+                res.extra["staged_run"] = str(rundir)
+            text = json.dumps(rs.jsonable(res.as_dict()), indent=1)
+            write_text_atomic(st.folder / "result.json", text)
+        return results
+
+    def has_state(self, state: str) -> bool:
+        """Whether the end state *state* (an id from ``extra["end_state"]``) is here."""
+        if not sg.valid_id(state):
+            return False
+        folder = self.workdir / "runs" / state
+        return (folder / "end.restart").exists() and (folder / "state.json").exists()
 
     # --- bed ------------------------------------------------------------------
     def _fill_dt(self, params: SimParams) -> float:
@@ -134,7 +163,7 @@ class Simulator:
 
     def _bed_key(self, params: SimParams) -> str:
         c = self.cfg
-        return _hash(
+        return sg.run_hash(
             {
                 "n_sand": cf.n_particles(params.mass, c, params.bulk_density),
                 "rho_sand": cf.particle_density(c, params.bulk_density),
@@ -248,13 +277,13 @@ class Simulator:
         )
         timeout = self.timeout_s or 20 * self.estimate_cost(params) + 60
         done = engine.run_lammps("fill.in", folder, ranks=self.mpi_ranks, timeout_s=timeout)
-        text = _read(folder / "log.lammps")
+        text = rs.read_text(folder / "log.lammps")
         tmp = folder / "bed.restart.tmp"
         if done.timed_out or done.returncode != 0 or "SANDCAL_FILL_DONE" not in text:
             with contextlib.suppress(FileNotFoundError):
                 tmp.unlink()
-            raise _FillFailed(
-                _reason(done, text, "fill"), "\n".join(done.tail[-40:]), done.interrupted
+            raise FillFailed(
+                rs.reason(done, text, "fill"), "\n".join(done.tail[-40:]), done.interrupted
             )
         meta = {
             "n_sand": n_sand,
@@ -263,7 +292,7 @@ class Simulator:
             "bulk_density": cf.bulk_density(c, params.bulk_density),
             "wall_s": done.wall_s,
             "dt": dt,
-            "log": _last_line(text, "SANDCAL_FILL_DONE"),
+            "log": rs.last_line(text, "SANDCAL_FILL_DONE"),
         }
         write_text_atomic(folder / "bed.json", json.dumps(meta, indent=1))
         os.replace(tmp, folder / "bed.restart")
@@ -315,8 +344,11 @@ class Simulator:
             return None
         return max(0.0, self.cfg["impeller"]["clearance"] - depth)
 
-    def rule(self, params: SimParams) -> SteadyRule:
-        """The steady-state rule with batches rounded to whole samples, as in the deck."""
+    def rule(self, params: SimParams, warm: bool | None = None) -> SteadyRule:
+        """The steady-state rule with batches rounded to whole samples, as in the deck.
+
+        A warm start (*warm*, default ``bool(params.start)``) discards only
+        ``steady.t_discard_warm`` before the window test (see :mod:`.steady`)."""
         dt, _ = cf.timestep(self.cfg, params.dt_scale)
         num, st = self.cfg["numerics"], self.cfg["steady"]
         sample = num["sample_steps"] or max(1, round(num["series_interval"] / dt))
@@ -324,51 +356,102 @@ class Simulator:
             sample = 5 * math.ceil(sample / 5)
         batch = sample * max(1, round(st["batch"] / dt / sample)) * dt
         base = SteadyRule.from_config(self.cfg)
-        return SteadyRule(st["t_discard"], batch, base.window, base.k, base.rtol, base.atol)
+        warm = bool(params.start) if warm is None else warm
+        t_discard = st["t_discard_warm"] if warm else st["t_discard"]
+        return SteadyRule(t_discard, batch, base.window, base.k, base.rtol, base.atol)
 
-    def _run(self, params: SimParams, rundir: Path) -> SimResult:
+    def _start_state(self, params: SimParams) -> tuple[Path, dict]:
+        """The restart a run starts from: the settled bed, or the saved end
+        state ``params.start`` when it is of this bed (else :class:`StartStateError`)."""
+        if not params.start:
+            return self.ensure_bed(params)
+        if not self.has_state(params.start):
+            raise StartStateError(f"start state {params.start!r} not found in {self.workdir}")
+        folder = self.workdir / "runs" / params.start
+        state = json.loads((folder / "state.json").read_text())
+        if state["bed"] != self._bed_key(params):
+            raise StartStateError(
+                f"start state {params.start} is of another bed "
+                f"(mass, CED, bulk density or seed differ: {state['params']})"
+            )
+        return folder / "end.restart", state["meta"]
+
+    def _stage_values(self, st: sg.Stage) -> dict:
+        """The ``variable`` lines of one stage in the deck, and its comment."""
+        p = st.params
+        return {
+            "stage": st.index,
+            "T_stall": float(p.t_stall),
+            "w0": 2 * math.pi / p.period,
+            "t_check": self.rule(p, warm=st.warm).t_check,
+            "n_max": self.run_values(p)["n_max"],
+            "state_out": str((st.folder / "end.restart.tmp").resolve()),
+            "period": p.period,
+            "warm": st.warm,
+        }
+
+    def _write_deck(self, rundir: Path, values: dict, plan: list[dict]) -> None:
         c = self.cfg
-        _, frac = cf.timestep(c, params.dt_scale)
+        dumps = deck.dumps_block(int(c["numerics"]["dump_every"]))
+        images = deck.image_blocks(int(c["numerics"]["image_every"]), c["numerics"]["image_final"])
+        freeze = deck.freeze_block(self.freeze_level())
+        head = deck.header({k: v for k, v in values.items() if k not in STAGE_VARS})
+        text = deck.render(
+            "run.in",
+            header=head,
+            dumps=dumps,
+            freeze=freeze,
+            stages=deck.stages_block(plan),
+            **images,
+        )
+        self._write_contact(rundir)
+        write_text_atomic(rundir / "stage.in", deck.template_text("stage.in"))
+        write_text_atomic(rundir / "run.in", text)
+
+    def _run(self, stages: list[sg.Stage], rundir: Path) -> list[SimResult]:
+        c = self.cfg
+        first = stages[0].params
+        _, frac = cf.timestep(c, first.dt_scale)
         if frac > c["numerics"]["dt_warn_fraction"]:
             log.warning(
                 "time step is %.0f %% of the Rayleigh time (above %.0f %%): expect a blow-up",
                 100 * frac,
                 100 * c["numerics"]["dt_warn_fraction"],
             )
-        depth = cf.bed_depth(params.mass, c, params.bulk_density)
+        depth = cf.bed_depth(first.mass, c, first.bulk_density)
         if depth > c["impeller"]["clearance"]:
             log.info("bed depth ~%.1f mm: the paddle sits in the sand", 1e3 * depth)
-        if cf.n_particles(params.mass, c, params.bulk_density) == 0 and params.mass > 0:
-            log.warning("mass %.3g kg is less than half a particle: empty drum", params.mass)
+        if cf.n_particles(first.mass, c, first.bulk_density) == 0 and first.mass > 0:
+            log.warning("mass %.3g kg is less than half a particle: empty drum", first.mass)
         try:
-            bed, meta = self.ensure_bed(params)
-        except _FillFailed as exc:
+            start, meta = self._start_state(first)
+        except FillFailed as exc:
             status = "interrupted" if exc.interrupted else "failed"
-            return SimResult(status=status, reason=exc.reason, log_tail=exc.tail)
+            return [SimResult(status=status, reason=exc.reason, log_tail=exc.tail)]
+        except StartStateError as exc:
+            return [SimResult(status="failed", reason=str(exc))]
 
-        values = self.run_values(params)
-        values["bed_file"] = str(bed.resolve())
-        self._write_contact(rundir)
-        dumps = deck.dumps_block(int(c["numerics"]["dump_every"]))
-        images = deck.image_blocks(int(c["numerics"]["image_every"]), c["numerics"]["image_final"])
-        freeze = deck.freeze_block(self.freeze_level())
-        text = deck.render(
-            "run.in", header=deck.header(values), dumps=dumps, freeze=freeze, **images
-        )
-        write_text_atomic(rundir / "run.in", text)
-        for stale in ("series.dat", "log.lammps", "series.nc", "snapshot.jpg"):
+        values = self.run_values(first)
+        values["bed_file"] = str(start.resolve())
+        plan = [self._stage_values(st) for st in stages]
+        self._write_deck(rundir, values, plan)
+        stale = [rundir / n for n in ("series.dat", "log.lammps", "series.nc", "snapshot.jpg")]
+        for st in stages:
+            stale += [st.folder / n for n in ("series.nc", "end.restart.tmp")]
+        for path in stale:
             with contextlib.suppress(FileNotFoundError):
-                (rundir / stale).unlink()
+                path.unlink()
 
-        n_atoms = meta["n_sand"] + len(self.spheres)
-        n_max = values["n_max"]
-        est = self.estimate_cost(params)
+        n_max = values["n_max"] * len(stages)
+        est = sum(self.estimate_cost(st.params) for st in stages)
         log.info(
-            "DEM run %s: %d particles + %d impeller spheres, up to %d steps (%.2f s), "
-            "dt %.3g s (%.0f %% T_R), estimated <= %.0f s",
+            "DEM run %s: %d particles + %d impeller spheres, %d stage(s) (%s), up to %d steps "
+            "(%.2f s), dt %.3g s (%.0f %% T_R), estimated <= %.0f s",
             rundir.name,
             meta["n_sand"],
             len(self.spheres),
+            len(stages),
+            "warm start" if first.start else "from rest",
             n_max,
             n_max * values["dt"],
             values["dt"],
@@ -376,7 +459,7 @@ class Simulator:
             est,
         )
         timeout = self.timeout_s or 20 * est + 60
-        bar = progress(total=n_max, desc=f"DEM m={params.mass:g} kg", unit="step")
+        bar = progress(total=n_max, desc=f"DEM m={first.mass:g} kg", unit="step")
 
         def on_step(step: int) -> None:
             bar.update(max(0, step - bar.n))
@@ -387,169 +470,103 @@ class Simulator:
             )
         finally:
             bar.close()
-        return self._result(params, rundir, values, done, n_atoms, meta)
+        return self._collect(stages, rundir, values, done, meta)
 
-    def _result(self, params, rundir, values, done, n_atoms, meta) -> SimResult:
-        logtext = _read(rundir / "log.lammps")
+    def _collect(self, stages, rundir, values, done, meta) -> list[SimResult]:
+        """One result per stage attempted, from the run's log and series (see
+        :meth:`run_stages`); keeps each finished stage's end state."""
+        logtext = rs.read_text(rundir / "log.lammps")
+        base = {"n_atoms": meta["n_sand"] + len(self.spheres), "log_tail": ""}
         tail = "\n".join(done.tail[-40:])
-        base = {"n_atoms": n_atoms, "log_tail": tail}
-        if done.interrupted:  # stopped from outside: not a result of the model
-            return SimResult(status="interrupted", reason=_reason(done, logtext, "run"), **base)
-        if done.timed_out or done.returncode != 0 or "SANDCAL_RUN_DONE" not in logtext:
-            return SimResult(status="failed", reason=_reason(done, logtext, "run"), **base)
-        names, data = read_ave_time(rundir / "series.dat")
-        if data.shape[0] == 0:
-            return SimResult(status="failed", reason="run wrote no time series", **base)
-        ds = series_dataset(names, data, values["dt"])
-        w0_rpm = values["w0"] * 60 / (2 * math.pi)
-        rpm = ds["rpm"].values
-        bad = None
-        if not np.all(np.isfinite(data)):
-            bad = "NaN or inf in the time series (numerical blow-up; time step too large?)"
-        elif np.nanmax(np.abs(rpm)) > 1.5 * w0_rpm + 1.0:
-            bad = (
-                f"impeller at {np.nanmax(np.abs(rpm)):.0f} rpm, above the motor's free speed "
-                f"{w0_rpm:.0f} rpm: energy not conserved (time step too large?)"
-            )
-        n_steps = int(data[-1, 0])
-        if bad:
-            return SimResult(status="failed", reason=bad, n_steps=n_steps, **base)
-
-        rule = self.rule(params)
-        t = ds["time"].values
-        ss = steady_state(t, rpm, rule)
-        torque = {}
-        for var in ("sand_torque", "motor_torque", "friction_torque"):
-            torque[var] = window_stats(t, ds[var].values, rule)
-        ds.attrs.update(
-            {
-                "params": json.dumps(params.as_dict()),
-                "identity": json.dumps(self.identity()),
-                "steady": int(ss.steady),
-                "steady_rpm": ss.mean,
-                "steady_rpm_se": ss.se,
-                "steady_rule": json.dumps(rule.__dict__),
-                "n_sand": meta["n_sand"],
-                "bed_mass": meta["mass"],
-            }
-        )
-        write_netcdf_atomic(ds, rundir / "series.nc")
-        halted = "Fix halt condition" in logtext
-        if not ss.steady:
-            log.warning("run %s did not reach a steady state by t = %.2f s", rundir.name, t[-1])
-        return SimResult(
-            status="ok",
-            rpm=ss.mean,
-            rpm_se=ss.se,
-            steady=ss.steady,
-            sand_torque=torque["sand_torque"][0],
-            sand_torque_se=torque["sand_torque"][1],
-            motor_torque=torque["motor_torque"][0],
-            friction_torque=torque["friction_torque"][0],
-            n_steps=n_steps,
-            extra={
-                "motor_torque_se": torque["motor_torque"][1],
+        spans = sg.finished_stages(logtext)
+        names, data = read_ave_time(rundir / "series.dat") if spans else ([], None)
+        if len(stages) > 1 and spans and data.shape[0]:
+            write_netcdf_atomic(series_dataset(names, data, values["dt"]), rundir / "series.nc")
+        loops = rs.loop_times(logtext)
+        shares = _shares(loops[: len(spans)]) if len(spans) == len(stages) else [1.0] * len(spans)
+        results: list[SimResult] = []
+        for st, span, share in zip(stages, spans, shares, strict=False):
+            rows = rs.stage_rows(names, data, span)
+            w0 = 2 * math.pi / st.params.period
+            bad = "run wrote no time series" if rows.shape[0] == 0 else None
+            bad = bad or rs.bad_series(rows, rows[:, names.index("rpm")], w0)
+            if bad:
+                results.append(
+                    SimResult(
+                        status="failed", reason=bad, n_steps=span.last, **{**base, "log_tail": tail}
+                    )
+                )
+                break
+            ds = series_dataset(names, rows, values["dt"], first_step=span.first)
+            rule = self.rule(st.params, warm=st.warm)
+            extra = {
                 "dt": values["dt"],
                 "dt_fraction": values["dt_fraction"],
-                "t_end": float(t[-1]),
-                "halted_early": halted,
+                "halted_early": span.last - span.first < values["n_max"],
+                "lammps_steady": span.steady,
                 "n_sand": meta["n_sand"],
                 "bed_mass": meta["mass"],
                 "fill_wall_s": meta["wall_s"],
-                "lammps_wall_s": done.wall_s,
+                "lammps_wall_s": done.wall_s * share,
                 "inertia": self.inertia,
-                "window_difference": ss.difference,
-                "window_tolerance": ss.tolerance,
-            },
-            **base,
-        )
+                "stage": st.index,
+                "n_stages": len(stages),
+                "start": st.params.start,
+                "end_state": st.state,
+                "t_discard": rule.t_discard,
+            }
+            res = rs.stage_result(ds, rule, span, {**base, "log_tail": tail, "extra": extra})
+            ds.attrs.update(
+                {
+                    "params": json.dumps(st.params.as_dict()),
+                    "identity": json.dumps(self.identity()),
+                    "steady_rule": json.dumps(rule.__dict__),
+                    "n_sand": meta["n_sand"],
+                    "bed_mass": meta["mass"],
+                }
+            )
+            write_netcdf_atomic(ds, st.folder / "series.nc")
+            self._keep_state(st, meta)
+            if not res.steady:
+                log.warning(
+                    "run %s, stage %d: no steady state by t = %.2f s",
+                    rundir.name,
+                    st.index,
+                    res.extra["t_end"],
+                )
+            results.append(res)
+        if len(results) == len(spans) < len(stages):  # a stage did not end: why
+            status = "interrupted" if done.interrupted else "failed"
+            why = rs.reason(done, logtext, "run" if len(stages) == 1 else f"stage {len(spans) + 1}")
+            results.append(SimResult(status=status, reason=why, **{**base, "log_tail": tail}))
+        elif "SANDCAL_RUN_DONE" not in logtext:
+            log.warning("run %s: LAMMPS stopped after its last stage", rundir.name)
+        for st in stages[len(results) :]:
+            with contextlib.suppress(FileNotFoundError):
+                (st.folder / "end.restart.tmp").unlink()
+        return results
+
+    def _keep_state(self, st: sg.Stage, meta: dict) -> None:
+        """Keep a finished stage's end state as ``runs/<id>/end.restart``."""
+        state = {"bed": self._bed_key(st.params), "meta": meta, "params": st.params.as_dict()}
+        write_text_atomic(st.folder / "state.json", json.dumps(state, indent=1))
+        os.replace(st.folder / "end.restart.tmp", st.folder / "end.restart")
 
 
-def series_dataset(names: list[str], data: np.ndarray, dt: float) -> xr.Dataset:
-    """Time series Dataset from the columns of ``series.dat``.
-
-    Parameters
-    ----------
-    names : list of str
-        Column names (``TimeStep`` first).
-    data : ndarray
-        Rows of ``series.dat``.
-    dt : float
-        Time step [s].
-    """
-    col = {n: i for i, n in enumerate(names)}
-    time_s = data[:, col["TimeStep"]] * dt
-    ds = xr.Dataset(
-        coords={"time": ("time", time_s, {"units": "s", "long_name": "simulated time"})}
-    )
-    ds["step"] = (
-        "time",
-        data[:, col["TimeStep"]].astype(np.int64),
-        {"units": "1", "long_name": "time step"},
-    )
-    for src, (name, units, long_name) in SERIES_VARS.items():
-        ds[name] = ("time", data[:, col[src]], {"units": units, "long_name": long_name})
-    return ds
+#: drive and limits that each stage sets for itself (not in the deck's header)
+STAGE_VARS = ("T_stall", "w0", "t_check", "n_max")
 
 
-class _FillFailed(Exception):
-    def __init__(self, reason: str, tail: str, interrupted: bool = False):
-        super().__init__(reason)
-        self.reason, self.tail, self.interrupted = reason, tail, interrupted
+class StartStateError(Exception):
+    """The start state of a warm start is missing or of another bed."""
 
 
-def _reason(done: engine.Completed, text: str, what: str) -> str:
-    if done.interrupted and not done.timed_out:
-        name = signal.Signals(done.signal).name
-        return f"{what}: LAMMPS stopped from outside by {name} (mpirun status {done.returncode})"
-    for line in text.splitlines():
-        if "SANDCAL_ERROR" in line and not line.lstrip().startswith(("print", "if", '"')):
-            return line.split("SANDCAL_ERROR", 1)[1].strip()
-    if done.timed_out:
-        return f"{what}: LAMMPS timed out after {done.wall_s:.0f} s"
-    errs = [ln for ln in (done.tail + text.splitlines()) if ln.lstrip().startswith("ERROR")]
-    if errs and "table inner cutoff" in errs[0]:
-        # two sand spheres closer than half a diameter (the cohesion table's
-        # inner end): impossible in a sane run, so a blow-up
-        return (
-            f"{what}: sand spheres overlap by more than half a diameter "
-            "(time step too large or a blow-up; LAMMPS: Pair distance < table inner cutoff)"
-        )
-    if errs:
-        return f"{what}: {' '.join(errs[0].split()[:12])}"
-    if done.returncode != 0:
-        return f"{what}: LAMMPS exited with status {done.returncode}"
-    return f"{what}: LAMMPS stopped before the end of the deck"
-
-
-def _read(path: Path) -> str:
-    try:
-        return path.read_text(errors="replace")
-    except FileNotFoundError:
-        return ""
-
-
-def _last_line(text: str, marker: str) -> str:
-    lines = [ln for ln in text.splitlines() if ln.startswith(marker)]
-    return lines[-1] if lines else ""
-
-
-def _hash(obj) -> str:
-    return hashlib.sha256(json.dumps(obj, sort_keys=True, default=str).encode()).hexdigest()[:16]
-
-
-def _jsonable(d: dict) -> dict:
-    out = {}
-    for k, v in d.items():
-        if isinstance(v, dict):
-            out[k] = _jsonable(v)
-        elif isinstance(v, float) and not math.isfinite(v):
-            out[k] = None
-        elif isinstance(v, np.generic):
-            out[k] = v.item()
-        else:
-            out[k] = v
-    return out
+def _shares(weights: list[float]) -> list[float]:
+    """Fractions proportional to *weights* (equal shares when they sum to 0)."""
+    total = sum(w for w in weights if w > 0)
+    if total <= 0:
+        return [1.0 / max(1, len(weights))] * len(weights)
+    return [max(w, 0.0) / total for w in weights]
 
 
 @contextlib.contextmanager

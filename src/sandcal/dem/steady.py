@@ -163,6 +163,27 @@ def steady_state(t: np.ndarray, y: np.ndarray, rule: SteadyRule) -> SteadyState:
     return SteadyState(ok, float(tail.mean()), float(se), int(b.size), diff, tol)
 
 
+def mser_truncation(t: np.ndarray, y: np.ndarray, batch: float) -> float:
+    """Start-up transient of a series by MSER on batch means [s] (a diagnostic).
+
+    With batch means :math:`b_1..b_n` from t = 0, the truncation point is the
+    ``d`` (at most ``n/2``) that minimises the squared standard error of the
+    mean of what is left, :math:`\\sum_{j>d} (b_j - \\bar b_d)^2 / (n-d)^2`
+    (White 1997, MSER-m with batches as the m-step means). NaN with fewer than
+    4 batches.
+    """
+    b = batch_means(t, y, 0.0, batch)
+    if b.size < 4:
+        return float("nan")
+    best, d_best = np.inf, 0
+    for d in range(b.size // 2 + 1):
+        tail = b[d:]
+        stat = tail.var() / tail.size
+        if stat < best:
+            best, d_best = stat, d
+    return float(d_best * batch)
+
+
 def window_stats(t: np.ndarray, y: np.ndarray, rule: SteadyRule) -> tuple[float, float]:
     """Mean and standard error of another series (e.g. torque) over the same
     batches that give the steady speed."""
