@@ -242,6 +242,26 @@ BENCHES = [
         quick_args=["--seeds", "3"],
         timeout_s=2 * 3600,
     ),
+    Bench(
+        "stages",
+        "bench_stages.py",
+        [
+            Figure(
+                "the lab's protocol as one run: 3-stage run vs 3 cold runs, speed-up",
+                [rf"speed-up of the staged run:\s*{_NUM}\s*x"],
+                "×",
+                fmt="{:.2f}",
+            ),
+            Figure(
+                "3-stage run (300/400/500 kPa drives, 0 %, 10 kg), wall time",
+                [rf"one 3-stage run:\s*{_NUM}\s*s wall"],
+                "s",
+                fmt="{:,.1f}",
+            ),
+        ],
+        quick_args=["--preset", "smoke"],
+        timeout_s=3600,
+    ),
 ]
 
 

@@ -120,3 +120,13 @@ def test_update_keeps_the_other_benchmarks(run, tmp_path):
     md = run.results_md(list(back.values()))
     assert "| ingest | 1,428,571 readings/s" in md
     assert "| overhead vs bare `lmp` | 1.030 × | ≤ 1.05× | yes |" in md
+
+
+def test_stages_figures_are_read(run):
+    out = (
+        "three cold runs: 13.7 s wall, 1.62 s simulated\n"
+        "one 3-stage run: 11.2 s wall, 1.46 s simulated\n"
+        "speed-up of the staged run: 1.23 x\n"
+    )
+    got = values(run, "stages", out)
+    assert sorted(got.values()) == [1.23, 11.2]
