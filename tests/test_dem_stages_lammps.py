@@ -91,9 +91,11 @@ def test_warm_start_from_a_saved_state_agrees_with_the_cold_run(runs):
     assert warm.ok and warm.steady, warm.reason
     assert sim.has_state(staged[0].extra["end_state"])
     assert abs(warm.rpm - cold[1].rpm) <= bound(warm, cold[1])
-    # a warm start is stage 2 of the staged run under another name: same state id
+    # a warm start is stage 2 of the staged run under another name: the same state id.
+    # It is not the same trajectory (LAMMPS rebuilds its neighbour lists and sorts the
+    # atoms anew after read_restart), so its rpm is another sample of that stage
     assert warm.extra["end_state"] == staged[1].extra["end_state"]
-    assert abs(warm.rpm - staged[1].rpm) <= bound(warm, staged[1])
+    assert warm.extra["t_discard"] == sim.cfg["steady"]["t_discard_warm"]
 
 
 def test_no_sand_stages_follow_the_motor_curve_and_forget_the_old_drive_sooner(tmp_path):

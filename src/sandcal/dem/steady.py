@@ -30,6 +30,31 @@ Rule
 Checking after every batch is a sequential test, so the chance of a false
 "steady" is higher than a single 2-sigma test suggests; ``t_discard``, long
 batches and the minimum time ``t_check`` keep it in check.
+
+Warm starts
+-----------
+A stage of a staged run after the first, or a run from a saved end state
+(``SimParams.start``), does not dig in from rest: the paddle already turns in
+stirred sand, at the speed of the old drive. What it must forget is that old
+drive, and how long that takes depends on how far the speed has to move and
+on the bed, so the discard is adaptive:
+
+1. a short *minimum* discard ``steady.t_discard_warm`` (0.1 s, against 0.5 s
+   from rest): several times the motor's own time constant
+   :math:`\\tau = I / (T_{stall}/\\omega_0 + c)` (about 12 ms at the
+   calibration's drives), so the first batches are not pure spin-up;
+2. then the same window test as above, from the stage's own start (each stage
+   has its own ``fix ave/time`` windows, so no window spans two drives): as
+   long as the speed still drifts from the old drive to the new, window 1 and
+   window 0 disagree and the stage goes on. The rule is met at the earliest at
+   ``t_start + 2 W batch`` of stage time (0.9 s with ``fast`` against 1.3 s
+   from rest).
+
+So the window test, not a fixed time, decides when the old drive is
+forgotten. Each result also reports, as a diagnostic, the start-up transient
+that an MSER truncation finds on its batch means (:func:`mser_truncation`,
+``extra["transient_s"]``); it does not enter the rule, which must stay the
+one LAMMPS applies to stop the run.
 """
 
 from __future__ import annotations
