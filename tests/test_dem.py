@@ -220,7 +220,7 @@ def test_saved_deck_reruns_by_hand_to_the_same_series(tmp_path, beds):
     run = Path(res.workdir)
     by_hand = tmp_path / "by_hand"
     by_hand.mkdir()
-    for name in ("run.in", "contact.in", "cohesion.table"):
+    for name in ("run.in", "stage.in", "contact.in", "cohesion.table"):
         shutil.copy(run / name, by_hand / name)
     subprocess.run(
         engine.command("run.in", 1),
@@ -232,7 +232,7 @@ def test_saved_deck_reruns_by_hand_to_the_same_series(tmp_path, beds):
     )
     names, ours = read_ave_time(run / "series.dat")
     _, theirs = read_ave_time(by_hand / "series.dat")
-    assert names[:3] == ["TimeStep", "rpm", "T_motor"]
+    assert names[:3] == ["TimeStep", "rpm", "T_motor"] and names[-1] == "stage"
     np.testing.assert_array_equal(ours, theirs)
 
 

@@ -30,7 +30,7 @@ def rendered(tmp_path, params: list[SimParams]) -> tuple[str, list[sg.Stage], Si
     _, stages = sg.plan(params, IDENTITY, tmp_path / "runs")
     values = sim.run_values(stages[0].params)
     values["bed_file"] = "bed.restart"
-    sim._write_deck(tmp_path, values, [sim._stage_values(st) for st in stages])
+    sim._write_deck(tmp_path, values, [sim._stage_values(st, tmp_path) for st in stages])
     return (tmp_path / "run.in").read_text(), stages, sim
 
 
@@ -59,7 +59,7 @@ def test_deck_holds_one_stage_block_per_drive_in_order(tmp_path):
     assert warm.t_check < cold.t_check
     # each stage writes its end state into the folder its state id names
     outs = re.findall(r"^variable\s+state_out\s+string (\S+)", text, re.M)
-    assert outs == [str((st.folder / "end.restart.tmp").resolve()) for st in stages]
+    assert outs == [f"runs/{st.state}/end.restart.tmp" for st in stages]
     # the included stage deck: windows made and removed per stage, one run each
     stage_in = (tmp_path / "stage.in").read_text()
     assert stage_in.index("fix             win1") < stage_in.index("run             ${n_max}")

@@ -376,8 +376,9 @@ class Simulator:
             )
         return folder / "end.restart", state["meta"]
 
-    def _stage_values(self, st: sg.Stage) -> dict:
-        """The ``variable`` lines of one stage in the deck, and its comment."""
+    def _stage_values(self, st: sg.Stage, rundir: Path) -> dict:
+        """The ``variable`` lines of one stage in the deck, and its comment (the
+        end state's path is relative to the deck's folder *rundir*)."""
         p = st.params
         return {
             "stage": st.index,
@@ -385,7 +386,7 @@ class Simulator:
             "w0": 2 * math.pi / p.period,
             "t_check": self.rule(p, warm=st.warm).t_check,
             "n_max": self.run_values(p)["n_max"],
-            "state_out": str((st.folder / "end.restart.tmp").resolve()),
+            "state_out": os.path.relpath(st.folder / "end.restart.tmp", rundir),
             "period": p.period,
             "warm": st.warm,
         }
@@ -433,7 +434,7 @@ class Simulator:
 
         values = self.run_values(first)
         values["bed_file"] = str(start.resolve())
-        plan = [self._stage_values(st) for st in stages]
+        plan = [self._stage_values(st, rundir) for st in stages]
         self._write_deck(rundir, values, plan)
         stale = [rundir / n for n in ("series.dat", "log.lammps", "series.nc", "snapshot.jpg")]
         for st in stages:
