@@ -155,3 +155,28 @@ def test_unknown_or_foreign_start_states(tmp_path):
         sg.plan([replace(chain()[0], start="0123456789abcdef")], IDENTITY, tmp_path)[1], tmp_path
     )
     assert res[0].status == "failed" and "not found" in res[0].reason
+
+
+def test_a_warm_start_on_another_bed_is_refused(tmp_path, monkeypatch):
+    import json
+
+    from sandcal.dem import engine
+
+    monkeypatch.setattr(engine, "lammps_version", lambda: "test")
+    sim = Simulator("smoke", workdir=tmp_path)
+    state = "0123456789abcdef"
+    folder = tmp_path / "runs" / state
+    folder.mkdir(parents=True)
+    (folder / "end.restart").write_bytes(b"")
+    other = replace(chain()[0], mass=7.5)
+    meta = {"n_sand": 1, "mass": 7.5, "wall_s": 0.0}
+    (folder / "state.json").write_text(
+        json.dumps({"bed": sim._bed_key(other), "meta": meta, "params": other.as_dict()})
+    )
+    assert sim.has_state(state)
+    warm = replace(chain()[0], start=state)
+    res = sim._run(sg.plan([warm], IDENTITY, tmp_path / "runs")[1], tmp_path)
+    assert res[0].status == "failed" and "of another bed" in res[0].reason
+    # on its own bed it is the restart the run reads
+    path, got = sim._start_state(replace(other, start=state))
+    assert path == folder / "end.restart" and got == meta
