@@ -30,6 +30,31 @@ Rule
 Checking after every batch is a sequential test, so the chance of a false
 "steady" is higher than a single 2-sigma test suggests; ``t_discard``, long
 batches and the minimum time ``t_check`` keep it in check.
+
+Warm starts
+-----------
+A stage of a staged run after the first, or a run from a saved end state
+(``SimParams.start``), does not dig in from rest: the paddle already turns in
+stirred sand, at the speed of the old drive. What it must forget is that old
+drive, and how long that takes depends on how far the speed has to move and
+on the bed, so the discard is adaptive:
+
+1. a short *minimum* discard ``steady.t_discard_warm`` (0.1 s, against 0.5 s
+   from rest): several times the motor's own time constant
+   :math:`\\tau = I / (T_{stall}/\\omega_0 + c)` (about 12 ms at the
+   calibration's drives), so the first batches are not pure spin-up;
+2. then the same window test as above, from the stage's own start (each stage
+   has its own ``fix ave/time`` windows, so no window spans two drives): as
+   long as the speed still drifts from the old drive to the new, window 1 and
+   window 0 disagree and the stage goes on. The rule is met at the earliest at
+   ``t_start + 2 W batch`` of stage time (0.9 s with ``fast`` against 1.3 s
+   from rest).
+
+So the window test, not a fixed time, decides when the old drive is
+forgotten. Each result also reports, as a diagnostic, the start-up transient
+that an MSER truncation finds on its batch means (:func:`mser_truncation`,
+``extra["transient_s"]``); it does not enter the rule, which must stay the
+one LAMMPS applies to stop the run.
 """
 
 from __future__ import annotations
@@ -161,6 +186,27 @@ def steady_state(t: np.ndarray, y: np.ndarray, rule: SteadyRule) -> SteadyState:
         return SteadyState(False, float(last.mean()), float(se), 0, diff, tol)
     se = tail.std(ddof=1) / np.sqrt(tail.size) if tail.size > 1 else np.nan
     return SteadyState(ok, float(tail.mean()), float(se), int(b.size), diff, tol)
+
+
+def mser_truncation(t: np.ndarray, y: np.ndarray, batch: float) -> float:
+    """Start-up transient of a series by MSER on batch means [s] (a diagnostic).
+
+    With batch means :math:`b_1..b_n` from t = 0, the truncation point is the
+    ``d`` (at most ``n/2``) that minimises the squared standard error of the
+    mean of what is left, :math:`\\sum_{j>d} (b_j - \\bar b_d)^2 / (n-d)^2`
+    (White 1997, MSER-m with batches as the m-step means). NaN with fewer than
+    4 batches.
+    """
+    b = batch_means(t, y, 0.0, batch)
+    if b.size < 4:
+        return float("nan")
+    best, d_best = np.inf, 0
+    for d in range(b.size // 2 + 1):
+        tail = b[d:]
+        stat = tail.var() / tail.size
+        if stat < best:
+            best, d_best = stat, d
+    return float(d_best * batch)
 
 
 def window_stats(t: np.ndarray, y: np.ndarray, rule: SteadyRule) -> tuple[float, float]:
