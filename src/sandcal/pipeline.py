@@ -209,6 +209,7 @@ def _calibration_inputs(
     seed=1,
     bulk_density=None,
     calibrate_bulk=True,
+    staged=False,
 ):
     """The simulator, its kind (or None), the targets and the settings of a calibration."""
     from .calibrate import Settings
@@ -229,6 +230,7 @@ def _calibration_inputs(
         bed_scatter_rpm=BED_SCATTER_RPM.get(preset, 0.0) if kind == "dem" else 0.0,
         bulk_density=_bulk_density(bulk_density, targets, moistures),
         calibrate_bulk=bool(calibrate_bulk),
+        staged=bool(staged),
     )
     return sim, kind, targets, settings
 
@@ -262,6 +264,7 @@ def calibrate(
     seed: int = 1,
     bulk_density: PathLike | None = None,
     calibrate_bulk: bool = True,
+    staged: bool = False,
     labdata: PathLike | None = "labdata",
     figures: bool = True,
 ) -> CalibrationOutput:
@@ -272,7 +275,9 @@ def calibrate(
     nothing. *bulk_density* is the CSV of the bulk density per moisture
     (default ``labdata/bulk_density.csv``, where it exists): with
     *calibrate_bulk* (the default) the moist values are the centres of a prior
-    and are calibrated with the CED, else they are fixed inputs; the study's own
+    and are calibrated with the CED, else they are fixed inputs. *staged* runs
+    the points of one bed as one simulation with the drive stepped up
+    (``Settings.staged``). The study's own
     calibration is read from *labdata* (where its tables are) and stored beside
     the result. Writes ``calibration.nc``, ``model_vs_experiment.csv`` and the
     calibration figures under ``figures/`` (unless *figures* is false).
@@ -294,6 +299,7 @@ def calibrate(
         seed=seed,
         bulk_density=bulk_density,
         calibrate_bulk=calibrate_bulk,
+        staged=staged,
     )
     ds = run_calibration(
         targets,

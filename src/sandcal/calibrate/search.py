@@ -324,13 +324,17 @@ class State:
         return best, drift
 
     def failed_at(self, key, params):
-        k = self.runner.key(params)
-        r = self.runner.records.get(k)
-        if r is None or r.ok:
-            return False
-        retry = self.runner.key(replace(params, dt_scale=params.dt_scale * 0.5))
-        rr = self.runner.records.get(retry)
-        return rr is not None and not rr.ok
+        """Whether the run at *params* failed and so did its retry at half the
+        time step (from rest, or as a stage of a staged run from any start)."""
+        half = replace(params, dt_scale=params.dt_scale * 0.5)
+        first = retry = None
+        for r in self.runner.records.values():
+            p = replace(r.params, start="")
+            if p == params and not r.ok:
+                first = r
+            elif p == half and not r.ok:
+                retry = r
+        return first is not None and retry is not None
 
     def needed(self, only_missing=False):
         tol = self.settings.tol_sigma * self.sigma
@@ -363,11 +367,38 @@ class State:
             if not merged or self.runner.budget_left() <= 0:
                 return
             log.info("%s: %d simulations", phase, len(merged))
-            self.runner.run(list(merged.values()), desc=phase)
+            if self.settings.staged:
+                chains, singles = chain_requests(list(merged.values()))
+                if chains:
+                    self.runner.run_chains(chains, desc=f"{phase} (staged)")
+                if singles:
+                    self.runner.run(singles, desc=phase)
+            else:
+                self.runner.run(list(merged.values()), desc=phase)
             self.rounds += 1
             if only_missing:
                 self.refresh()
                 return
+
+
+def chain_requests(reqs: list) -> tuple[list, list]:
+    """Split requests ``(params, tags, stage)`` into chains and single runs.
+
+    Requests with sand that share a bed (every field but the drive) form one
+    chain, ordered by increasing drive (decreasing period), as the lab steps the
+    pressure; a bed with one request, and the no-sand runs, stay single runs."""
+    beds: dict = {}
+    for req in reqs:
+        p = req[0]
+        bed = (p.mass, p.ced, p.bulk_density, p.seed, p.dt_scale, p.start)
+        beds.setdefault(bed, []).append(req)
+    chains, singles = [], []
+    for bed, group in beds.items():
+        if bed[0] > 0 and len(group) > 1:
+            chains.append(sorted(group, key=lambda r: -r[0].period))
+        else:
+            singles.extend(group)
+    return chains, singles
 
 
 def plan_phases(problem: Problem):

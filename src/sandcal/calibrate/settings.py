@@ -77,6 +77,11 @@ class Settings:
         bed that is looser than a poured one.
     bulk_bounds : tuple
         Search bounds of the bulk density, as fractions of the prior centre.
+    staged : bool
+        Run the requests of one round that share a bed (same mass, CED, bulk
+        density, seed) as one staged simulation, the drives in increasing
+        pressure as the lab steps them (:meth:`Runner.run_chains`): stage k
+        starts from the flow that stage k - 1 left. False: every run from rest.
     """
 
     t_stall_guess: float = 5.0
@@ -94,6 +99,7 @@ class Settings:
     calibrate_bulk: bool = False
     bulk_prior_rel: float = 0.10
     bulk_bounds: tuple = (0.6, 1.25)
+    staged: bool = False
 
     def bulk_calibrated(self, moisture: float) -> bool:
         """Whether the bulk density at *moisture* is calibrated (a moist

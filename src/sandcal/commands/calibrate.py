@@ -75,6 +75,12 @@ def add_arguments(p):
         "values are the centres of a prior and are calibrated with the CED",
     )
     p.add_argument(
+        "--staged",
+        action="store_true",
+        help="run the pressure points of one bed as one simulation, the drive stepped up "
+        "as the lab does (each point starts from the flow of the one before)",
+    )
+    p.add_argument(
         "--fixed-bulk-density",
         action="store_true",
         help="do not calibrate the moist bulk densities: use the table's values as they are",
@@ -125,6 +131,7 @@ def run(args) -> int:
         seed=args.seed,
         bulk_density=args.bulk_density,
         calibrate_bulk=not args.fixed_bulk_density,
+        staged=args.staged,
     )
     if args.dry_run:
         rows = pipeline.calibration_plan(args.processed, args.simulator, **kw)
