@@ -131,3 +131,25 @@ def test_simulate_takes_the_calibrated_bulk_density(calibrated, tmp_path):
     assert c.bulk_density == 1318.0
     c = conditions(moisture=0.0, mass=10.0, pressure=400.0, calibration=path, bulk_density=table)
     assert c.bulk_density == 1550.0
+
+
+def test_a_ced_at_zero_gets_an_upper_limit_and_words():
+    """Truth without cohesion at 2 %: the CED lands at 0, with a one-sided 95 %
+    limit from the profile of the stage-3 objective, and the summary says in
+    words that it is not identified and what would identify it."""
+    truth = Truth(
+        TRUTH.period, TRUTH.t_stall, {0.0: 0.0, 2.0: 0.0, 4.0: 8000.0}, TRUTH.bulk_density
+    )
+    ds = calibrate(
+        make_targets(SIM, truth, seed=5),  # a draw whose 2 % CED lands at 0
+        SIM,
+        settings=Settings(bulk_density=PRIOR, calibrate_bulk=True),
+    )
+    assert float(ds.ced.sel(moisture=2.0)) == 0.0
+    assert "ced 2 % (lower bound)" in ds.attrs["at_search_bound"]
+    up = float(ds.ced_upper_95.sel(moisture=2.0))
+    assert 0 < up < 1.0e5
+    assert np.isnan(float(ds.ced_upper_95.sel(moisture=4.0)))
+    text = summary(ds)
+    assert "CED at 2 % is not identified: consistent with 0" in text
+    assert f"below {up:.0f} J/m^3" in text and "--fixed-bulk-density" in text

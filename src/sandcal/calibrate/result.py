@@ -12,7 +12,14 @@ from ..schema import Var
 from . import spec
 from .search import State, period_for
 from .settings import RAD_PER_RPM, omega
-from .uncertainty import MAPPINGS, best_mappings, fit_mappings, flag_undefined, parameter_errors
+from .uncertainty import (
+    MAPPINGS,
+    best_mappings,
+    ced_upper_limits,
+    fit_mappings,
+    flag_undefined,
+    parameter_errors,
+)
 
 STAGE_COUPLING = (
     "stages 1 and 2 solved jointly: period eliminated analytically "
@@ -198,6 +205,7 @@ def assemble(st: State, wall_s: float, study=None):
     pr = st.problem
     theta, se, chi = parameter_errors(st)
     at_bound = flag_undefined(theta, se, st.settings)
+    upper = ced_upper_limits(st, theta, chi)
     pts = np.array(pr.points)
     moist = np.array(pr.moistures)
     masses = np.array(sorted({m for ms in pr.masses.values() for m in ms}))
@@ -217,6 +225,7 @@ def assemble(st: State, wall_s: float, study=None):
         "friction_coefficient": np.array([st.S.c(p) if st.S else np.nan for p in pts]),
         "ced": np.array([theta.ced[m] for m in moist]),
         "ced_se": np.array([se[("ced", m)] for m in moist]),
+        "ced_upper_95": np.array([upper.get(m, np.nan) for m in moist]),
         **_bulk(theta, se, st.settings, moist),
         **_baseline_periods(st, theta, se, moist, pts, runs),
         "baseline_ref_rpm": np.array([pr.base[p] for p in pts]),

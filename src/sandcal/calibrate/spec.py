@@ -39,6 +39,12 @@ RESULT: dict[str, Var] = {
     ),
     "ced": Var("J/m^3", "cohesion energy density (SJKR)", MO),
     "ced_se": Var("J/m^3", "standard error of ced", MO),
+    "ced_upper_95": Var(
+        "J/m^3",
+        "one-sided 95 % upper limit of ced where ced lies at 0 (no cohesion improves the "
+        "fit; profile of the stage-3 objective); NaN elsewhere",
+        MO,
+    ),
     "bulk_density": Var(
         "kg m-3",
         "bulk density of the sand in the drum (calibrated where bulk_density_calibrated, "

@@ -34,6 +34,35 @@ def _bulk_text(s) -> str:
     return f"{b:.0f} (input)"
 
 
+def identification_notes(ds: xr.Dataset) -> list[str]:
+    """In words, per moisture: a CED the data cannot identify, and the data that would."""
+    notes = []
+    if "ced_upper_95" not in ds:
+        return notes
+    for m in ds["moisture"].values:
+        s = ds.sel(moisture=m)
+        up = float(s.ced_upper_95)
+        if not math.isfinite(up):
+            continue
+        cal = "bulk_density_calibrated" in s and int(s.bulk_density_calibrated)
+        if up >= 0.99 * float(json.loads(ds.attrs.get("settings", "{}")).get("ced_max", math.inf)):
+            bound = "the points do not bound it within the search range"
+        else:
+            bound = f"below {up:.0f} J/m^3 at 95 % (one-sided)"
+        why = (
+            "the points at this moisture cannot tell cohesion from a looser bed: "
+            "a measured bulk density of this sand (your labdata/bulk_density.csv with "
+            "--fixed-bulk-density) or points at more masses near the first contact would"
+            if cal
+            else "the model's rpm does not respond to the CED at these points: "
+            "points at more masses between free running and stall would"
+        )
+        notes.append(
+            f"CED at {m:g} % is not identified: consistent with 0, {bound}; {why} identify it."
+        )
+    return notes
+
+
 def summary(ds: xr.Dataset) -> str:
     """The calibrated parameters beside the study's, the best mappings, model
     against experiment, the DEM runs and any failed run, as text."""
@@ -54,6 +83,7 @@ def summary(ds: xr.Dataset) -> str:
             f"{m:12g} {_pm(float(s.ced), float(s.ced_se), '.0f'):>18}"
             f" {_study(_study_value(ds, 'study_ced', moisture=m), '.0f'):>14} {_bulk_text(s):>24}"
         )
+    lines += identification_notes(ds)
     a = ds.attrs
     best = json.loads(a.get("best_mapping", "{}"))
     if best:

@@ -14,7 +14,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from .search import State, solve
+from .search import State, _minimize_1d, solve, wet_objective
 
 log = logging.getLogger(__name__)
 
@@ -272,3 +272,61 @@ def flag_undefined(theta, se: dict, settings) -> list[str]:
             se[(name, key)] = float("nan")
             at_bound.append(f"{name} {key:g} (undefined error)")
     return at_bound
+
+
+#: Increase of the stage-3 objective that bounds a one-sided 95 % interval (chi^2_1)
+DELTA_95_ONE_SIDED = 2.706
+
+
+def ced_upper_limits(st: State, theta, chi: dict) -> dict:
+    """moisture -> one-sided 95 % upper limit of the CED [J/m^3], where the CED
+    lies at its lower bound (0: no cohesion improves the fit).
+
+    Profile of the stage-3 objective on the surrogate: at each trial CED the
+    bulk density (where calibrated) is re-optimized; the limit is where the
+    profile has risen by ``DELTA_95_ONE_SIDED * max(1, chi^2_reduced)`` above
+    its value at the estimate. ``ced_max`` where it never rises that far
+    within the search range (the data do not bound the CED at all)."""
+    from scipy.optimize import brentq
+
+    sets = st.settings
+    y, _, sig = st.weights()
+    out = {}
+    for m, e0 in theta.ced.items():
+        if m <= 0 or e0 > 1e-3 * sets.ced_max:
+            continue
+        keys = [k for k in y if k[0] == m and k[1] > 0]
+        if not keys:
+            continue
+        f = wet_objective(st.S, y, sig, sets, m, keys, theta.period, theta.t_stall)
+        prior = sets.bulk_for(m)
+        lo, hi = (math.log(b) for b in sets.bulk_bounds)
+
+        def profile(e, f=f, prior=prior, m=m, lo=lo, hi=hi):
+            if not sets.bulk_calibrated(m):
+                return f(e, prior)
+            u = _minimize_1d(lambda u: f(e, prior * math.exp(u)), lo, hi, n_scan=15)
+            return f(e, prior * math.exp(u))
+
+        f0 = profile(e0)
+        thr = DELTA_95_ONE_SIDED * max(1.0, chi.get(m, 1.0))
+        xs = np.linspace(math.log1p(e0 / 100.0), math.log1p(sets.ced_max / 100.0), 40)
+        limit = sets.ced_max
+        prev = xs[0]
+        for x in xs[1:]:
+            if profile(100.0 * math.expm1(x)) - f0 > thr:
+                level = f0 + thr
+                x_up = brentq(
+                    lambda v, level=level: profile(100.0 * math.expm1(v)) - level,
+                    prev,
+                    x,
+                    xtol=1e-3,
+                )
+                limit = 100.0 * math.expm1(x_up)
+                break
+            prev = x
+        out[m] = float(limit)
+        log.warning(
+            "CED at %g %% is consistent with 0: below %.0f J/m^3 (one-sided 95 %%)", m, limit
+        )
+    return out

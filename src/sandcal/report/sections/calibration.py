@@ -91,14 +91,17 @@ def _add_mappings(mapping: Section, cal, ident, sim_name) -> None:
         )
         + ". Stage 1 finds the drive period at each pressure point from the no-sand "
         "initial state; stage 2 the motor stall torque from dry sand; stage 3 the cohesion "
-        "energy density (CED) per moisture content. "
-        + esc(cal.attrs.get("stage_coupling", ""))
-        + "</p>"
+        "energy density (CED) per moisture content, with the bulk density of the moist bed "
+        "where it is calibrated. " + esc(cal.attrs.get("stage_coupling", "")) + "</p>"
     )
     if "point" in cal.coords:
         mapping.add(_drive_table(cal))
     if "ced" in cal:
         mapping.add(_ced_table(cal))
+        from ...calibrate.summary import identification_notes
+
+        for note in identification_notes(cal):
+            mapping.add(f'<p class="missing">{esc(note)}</p>')
     bound = json_attr(cal, "at_search_bound", []) or []
     if bound:
         mapping.add(
