@@ -1,0 +1,171 @@
+"""Self-consistency of the calibration: does it recover a known answer from
+"experiments" made by sandcal's own DEM?
+
+    python benchmarks/bench_self_consistency.py --preset fast --workers 2 --out selfcons.json
+    python benchmarks/bench_self_consistency.py --preset smoke     # a quick end-to-end check
+
+A campaign shaped like the study's (300 / 400 / 500 kPa; moistures 0 / 2 / 4 %
+with the masses of ``sandcal.calibrate.targets.STUDY_SELECTION``) is simulated
+at a known truth: the drive of the measured ``fast`` calibration
+(``benchmarks/calibrations/fast_cal2a_model_vs_experiment.csv``), CEDs of
+12,000 and 21,000 J/m^3 at 2 and 4 %, the bulk densities of
+``labdata/bulk_density.csv``, on a bed seed other than the calibration's, with
+lab-like noise (``sandcal.synth.dem_targets``). The same simulator is then
+calibrated against it. Printed: per parameter the truth, the estimate, its
+standard error and the z-score; the worst |z|; the CEDs' relative errors; the
+DEM runs (campaign and calibration) and the wall times. ``--out`` writes the
+same as JSON. Issue 9 asks for every |z| <= 3 and each CED's relative standard
+error <= 25 %.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import tempfile
+import time
+from pathlib import Path
+
+import pandas as pd
+
+ROOT = Path(__file__).resolve().parents[1]
+DRIVE_CSV = ROOT / "benchmarks" / "calibrations" / "fast_cal2a_model_vs_experiment.csv"
+BULK_CSV = ROOT / "labdata" / "bulk_density.csv"
+POINTS = (300.0, 400.0, 500.0)
+
+
+def study_truth(ceds: dict, drive_csv=DRIVE_CSV, bulk_csv=BULK_CSV):
+    """The known answer: the drive per point of *drive_csv* (its no-sand rows),
+    *ceds* (moisture [percent] -> J/m^3; 0 % is 0) and the bulk densities of *bulk_csv*."""
+    from sandcal.io.labdata import read_bulk_density
+    from sandcal.synth.dem_targets import CampaignTruth
+
+    df = pd.read_csv(drive_csv, comment="#")
+    drive = df[(df.moisture_percent == 0) & (df.mass_kg == 0) & df.point_kPa.isin(POINTS)]
+    bulk = read_bulk_density(bulk_csv)
+    moist = [0.0, *sorted(ceds)]
+    return CampaignTruth(
+        period=dict(zip(drive.point_kPa, drive.period_s, strict=True)),
+        t_stall=dict(zip(drive.point_kPa, drive.t_stall_Nm, strict=True)),
+        ced={0.0: 0.0, **ceds},
+        bulk_density={m: bulk[m] for m in moist},
+    )
+
+
+def run(args) -> dict:
+    """Build the campaign, calibrate it, and return the figures."""
+    from sandcal.calibrate import STUDY_SELECTION, Settings, calibrate
+    from sandcal.calibrate.settings import BED_SCATTER_RPM
+    from sandcal.dem import Simulator
+    from sandcal.synth.dem_targets import dem_targets, recovery
+
+    ceds = dict(zip((2.0, 4.0), args.ced, strict=True))
+    truth = study_truth(ceds)
+    work = Path(args.workdir or tempfile.mkdtemp(prefix="sandcal-selfcons-"))
+    sim = Simulator(preset=args.preset, workdir=work / "dem", mpi_ranks=1)
+    masses = {m: list(STUDY_SELECTION[m]) for m in truth.moistures}
+    t0 = time.perf_counter()
+    targets = dem_targets(
+        sim,
+        truth,
+        masses,
+        bed_seeds=args.bed_seeds,
+        runs=args.runs,
+        rpm_se=args.rpm_se,
+        baseline_spread=args.baseline_spread,
+        noise_seed=args.noise_seed,
+        workers=args.workers,
+    )
+    t1 = time.perf_counter()
+    settings = Settings(
+        bed_scatter_rpm=BED_SCATTER_RPM.get(args.preset, 0.0),
+        bulk_density=truth.bulk_density,
+        max_runs=args.max_runs,
+    )
+    ds = calibrate(
+        targets, sim, masses=masses, cache=work / "runs", workers=args.workers, settings=settings
+    )
+    t2 = time.perf_counter()
+    rec = recovery(ds, truth)
+    rows = rec.to_dataframe().reset_index(drop=True)
+    wet = rows[(rows.parameter == "ced") & (rows.at > 0)]
+    return {
+        "preset": args.preset,
+        "workers": args.workers,
+        "bed_seeds": list(args.bed_seeds),
+        "noise_seed": args.noise_seed,
+        "parameters": rows.to_dict(orient="records"),
+        "worst_abs_z": rec.attrs["worst_abs_z"],
+        "ced_relative_error": {
+            f"{r.at:g}": (r.estimate - r.truth) / r.truth for r in wet.itertuples()
+        },
+        "ced_relative_se": {f"{r.at:g}": r.relative_se for r in wet.itertuples()},
+        "campaign_runs": targets.attrs["n_campaign_runs"],
+        "calibration_runs": ds.attrs["n_simulations_new"],
+        "campaign_wall_s": t1 - t0,
+        "calibration_wall_s": t2 - t1,
+        "rms_difference": ds.attrs["rms_difference"],
+        "dem_noise_rpm": ds.attrs["dem_noise_rpm"],
+        "chi2_reduced": ds.attrs["chi2_reduced"],
+        "workdir": str(work),
+    }
+
+
+def report(out: dict) -> str:
+    """The figures as text."""
+    lines = [f"{'parameter':<13}{'at':>6}  {'truth':>11}  {'estimate':>11}  {'se':>10}  {'z':>6}"]
+    for r in out["parameters"]:
+        z = "fixed" if r["fixed"] else f"{r['z']:6.2f}"
+        lines.append(
+            f"{r['parameter']:<13}{r['at']:6g}  {r['truth']:11.5g}  {r['estimate']:11.5g}  "
+            f"{r['se']:10.3g}  {z:>6}  [{r['units']}]"
+        )
+    worst = out["worst_abs_z"]
+    lines.append(
+        f"worst |z|: {worst:.2f} (goal <= 3)" if math.isfinite(worst) else "worst |z|: undefined"
+    )
+    for m, e in out["ced_relative_error"].items():
+        rse = out["ced_relative_se"][m]
+        lines.append(f"CED {m} %: relative error {e:+.1%}, relative se {rse:.1%} (goal <= 25 %)")
+    lines.append(
+        f"DEM runs: {out['campaign_runs']} for the campaign, {out['calibration_runs']} for the "
+        f"calibration; wall {out['campaign_wall_s']:.0f} s + {out['calibration_wall_s']:.0f} s "
+        f"({out['preset']}, {out['workers']} worker(s))"
+    )
+    lines.append(
+        f"model - campaign RMS {out['rms_difference']:.1f} rpm, "
+        f"DEM noise {out['dem_noise_rpm']:.1f} rpm"
+    )
+    return "\n".join(lines)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--preset", choices=("smoke", "fast", "r3mm"), default="fast")
+    ap.add_argument("--workers", type=int, default=1, help="DEM runs side by side")
+    ap.add_argument("--out", type=Path, default=None, help="write the figures as JSON")
+    ap.add_argument(
+        "--ced", type=float, nargs=2, default=(12000.0, 21000.0), help="true CEDs at 2 and 4 %%"
+    )
+    ap.add_argument(
+        "--bed-seeds", type=int, nargs="+", default=[7], help="the campaign's bed seeds"
+    )
+    ap.add_argument("--noise-seed", type=int, default=0, help="seed of the measurement noise")
+    ap.add_argument("--rpm-se", type=float, default=6.0, help="rpm standard error per run [1/min]")
+    ap.add_argument("--runs", type=int, default=2, help="runs (days) per moisture")
+    ap.add_argument("--baseline-spread", type=float, default=25.0, help="[1/min]")
+    ap.add_argument("--max-runs", type=int, default=80, help="cap on the calibration's DEM runs")
+    ap.add_argument(
+        "--workdir", default=None, help="DEM runs and run cache (default: a temp folder)"
+    )
+    args = ap.parse_args(argv)
+    out = run(args)
+    print(report(out))
+    if args.out:
+        args.out.write_text(json.dumps(out, indent=1, default=float) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
