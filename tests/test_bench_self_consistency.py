@@ -1,0 +1,62 @@
+"""The self-consistency benchmark's truth and its printed report (no LAMMPS)."""
+
+import importlib.util
+import math
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(scope="module")
+def bench():
+    path = ROOT / "benchmarks" / "bench_self_consistency.py"
+    spec = importlib.util.spec_from_file_location("bench_self_consistency", path)
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules["bench_self_consistency"] = mod
+    spec.loader.exec_module(mod)
+    yield mod
+    sys.modules.pop("bench_self_consistency", None)
+
+
+def test_truth_is_the_measured_fast_drive_and_the_labdata_bulk_densities(bench):
+    from sandcal.io.labdata import read_bulk_density
+
+    truth = bench.study_truth({2.0: 12000.0, 4.0: 21000.0})
+    # the no-sand rows of the fast calibration 2a (benchmarks/calibrations)
+    assert truth.period == pytest.approx({300.0: 0.264774, 400.0: 0.19005, 500.0: 0.148107})
+    assert truth.t_stall == pytest.approx({300.0: 1.67892, 400.0: 2.32073, 500.0: 2.81277})
+    assert truth.ced == {0.0: 0.0, 2.0: 12000.0, 4.0: 21000.0}
+    bulk = read_bulk_density(ROOT / "labdata" / "bulk_density.csv")
+    assert truth.bulk_density == {m: bulk[m] for m in (0.0, 2.0, 4.0)}
+
+
+def test_report_names_every_parameter_the_worst_z_and_the_ced_errors(bench):
+    rows = [
+        dict(parameter="t_stall", at=300.0, units="N m", truth=2.0, estimate=2.2, se=0.1,
+             z=2.0, relative_se=0.05, fixed=False),
+        dict(parameter="ced", at=0.0, units="J/m^3", truth=0.0, estimate=0.0, se=0.0,
+             z=0.0, relative_se=math.nan, fixed=True),
+        dict(parameter="ced", at=2.0, units="J/m^3", truth=12000.0, estimate=9000.0, se=2000.0,
+             z=-1.5, relative_se=2000 / 12000, fixed=False),
+    ]  # fmt: skip
+    out = {
+        "parameters": rows,
+        "worst_abs_z": 2.0,
+        "ced_relative_error": {"2": -0.25},
+        "ced_relative_se": {"2": 2000 / 12000},
+        "campaign_runs": 27,
+        "calibration_runs": 40,
+        "campaign_wall_s": 100.0,
+        "calibration_wall_s": 800.0,
+        "preset": "fast",
+        "workers": 2,
+        "rms_difference": 12.0,
+        "dem_noise_rpm": 8.1,
+    }
+    text = bench.report(out)
+    assert "worst |z|: 2.00" in text and "fixed" in text
+    assert "CED 2 %: relative error -25.0%, relative se 16.7%" in text
+    assert "27 for the campaign, 40 for the calibration" in text
