@@ -89,7 +89,7 @@ def run(args) -> dict:
     t2 = time.perf_counter()
     rec = recovery(ds, truth)
     rows = rec.to_dataframe().reset_index(drop=True)
-    wet = rows[(rows.parameter == "ced") & (rows.at > 0)]
+    wet = rows[(rows.parameter == "ced") & (rows.coordinate > 0)]
     return {
         "preset": args.preset,
         "workers": args.workers,
@@ -98,9 +98,9 @@ def run(args) -> dict:
         "parameters": rows.to_dict(orient="records"),
         "worst_abs_z": rec.attrs["worst_abs_z"],
         "ced_relative_error": {
-            f"{r.at:g}": (r.estimate - r.truth) / r.truth for r in wet.itertuples()
+            f"{r.coordinate:g}": (r.estimate - r.truth) / r.truth for r in wet.itertuples()
         },
-        "ced_relative_se": {f"{r.at:g}": r.relative_se for r in wet.itertuples()},
+        "ced_relative_se": {f"{r.coordinate:g}": r.relative_se for r in wet.itertuples()},
         "campaign_runs": targets.attrs["n_campaign_runs"],
         "calibration_runs": ds.attrs["n_simulations_new"],
         "campaign_wall_s": t1 - t0,
@@ -118,7 +118,7 @@ def report(out: dict) -> str:
     for r in out["parameters"]:
         z = "fixed" if r["fixed"] else f"{r['z']:6.2f}"
         lines.append(
-            f"{r['parameter']:<13}{r['at']:6g}  {r['truth']:11.5g}  {r['estimate']:11.5g}  "
+            f"{r['parameter']:<13}{r['coordinate']:6g}  {r['truth']:11.5g}  {r['estimate']:11.5g}  "
             f"{r['se']:10.3g}  {z:>6}  [{r['units']}]"
         )
     worst = out["worst_abs_z"]

@@ -1,7 +1,6 @@
 """The self-consistency benchmark's truth and its printed report (no LAMMPS)."""
 
 import importlib.util
-import math
 import sys
 from pathlib import Path
 
@@ -34,14 +33,13 @@ def test_truth_is_the_measured_fast_drive_and_the_labdata_bulk_densities(bench):
 
 
 def test_report_names_every_parameter_the_worst_z_and_the_ced_errors(bench):
-    rows = [
-        dict(parameter="t_stall", at=300.0, units="N m", truth=2.0, estimate=2.2, se=0.1,
-             z=2.0, relative_se=0.05, fixed=False),
-        dict(parameter="ced", at=0.0, units="J/m^3", truth=0.0, estimate=0.0, se=0.0,
-             z=0.0, relative_se=math.nan, fixed=True),
-        dict(parameter="ced", at=2.0, units="J/m^3", truth=12000.0, estimate=9000.0, se=2000.0,
-             z=-1.5, relative_se=2000 / 12000, fixed=False),
-    ]  # fmt: skip
+    keys = ("parameter", "coordinate", "units", "truth", "estimate", "se", "z", "fixed")
+    values = [
+        ("t_stall", 300.0, "N m", 2.0, 2.2, 0.1, 2.0, False),
+        ("ced", 0.0, "J/m^3", 0.0, 0.0, 0.0, 0.0, True),
+        ("ced", 2.0, "J/m^3", 12e3, 9e3, 2e3, -1.5, False),
+    ]
+    rows = [dict(zip(keys, v, strict=True)) for v in values]
     out = {
         "parameters": rows,
         "worst_abs_z": 2.0,

@@ -106,7 +106,7 @@ def test_friction_of_the_lammps_model_comes_from_its_config():
 
 def _entry(r, name, at):
     """The row of *name* at *at* of a recovery table."""
-    return r.isel(entry=int(np.flatnonzero((r.parameter == name) & (r.at == at))[0]))
+    return r.isel(entry=int(np.flatnonzero((r.parameter == name) & (r.coordinate == at))[0]))
 
 
 def _result(**extra):
@@ -153,5 +153,5 @@ def test_calibration_recovers_a_stand_in_campaign_built_on_other_beds():
     r = recovery(ds, TRUTH)
     assert set(r.parameter.values) == {"period", "t_stall", "ced"}
     assert r.attrs["worst_abs_z"] < 3.0, r.to_dataframe()
-    wet = (r.parameter == "ced") & (r.at > 0)
+    wet = (r.parameter == "ced") & (r.coordinate > 0)
     assert (r.relative_se.where(wet, drop=True) <= 0.25).all()

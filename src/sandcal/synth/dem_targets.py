@@ -318,7 +318,7 @@ def recovery(result, truth: CampaignTruth):
     -------
     xarray.Dataset
         Over ``entry`` (one per parameter and point or moisture): ``parameter``
-        and ``at`` (the point [kPa] or moisture [percent]), ``truth``,
+        and ``coordinate`` (the point [kPa] or moisture [percent]), ``truth``,
         ``estimate``, ``se``, ``z = (estimate - truth) / se``,
         ``relative_se = se / |truth|`` and ``fixed`` (a standard error of 0:
         held at its value by construction, like the CED of dry sand). An
@@ -348,7 +348,7 @@ def recovery(result, truth: CampaignTruth):
     worst = math.nan if not free or any(math.isnan(v) for v in free) else max(free)
     data = {
         "parameter": ("entry", np.array(cols[0], dtype=object)),
-        "at": (
+        "coordinate": (
             "entry",
             np.array(cols[1]),
             {"long_name": "pressure point [kPa] or moisture [percent]"},
