@@ -103,6 +103,7 @@ def run(args) -> dict:
         "ced_relative_se": {f"{r.coordinate:g}": r.relative_se for r in wet.itertuples()},
         "campaign_runs": targets.attrs["n_campaign_runs"],
         "calibration_runs": ds.attrs["n_simulations_new"],
+        "calibration_runs_used": ds.attrs["n_simulations_used"],
         "campaign_wall_s": t1 - t0,
         "calibration_wall_s": t2 - t1,
         "rms_difference": ds.attrs["rms_difference"],
@@ -129,8 +130,9 @@ def report(out: dict) -> str:
         rse = out["ced_relative_se"][m]
         lines.append(f"CED {m} %: relative error {e:+.1%}, relative se {rse:.1%} (goal <= 25 %)")
     lines.append(
-        f"DEM runs: {out['campaign_runs']} for the campaign, {out['calibration_runs']} for the "
-        f"calibration; wall {out['campaign_wall_s']:.0f} s + {out['calibration_wall_s']:.0f} s "
+        f"DEM runs: {out['campaign_runs']} for the campaign, {out['calibration_runs']} new for "
+        f"the calibration ({out['calibration_runs_used']} used); "
+        f"wall {out['campaign_wall_s']:.0f} s + {out['calibration_wall_s']:.0f} s "
         f"({out['preset']}, {out['workers']} worker(s))"
     )
     lines.append(
@@ -138,6 +140,17 @@ def report(out: dict) -> str:
         f"DEM noise {out['dem_noise_rpm']:.1f} rpm"
     )
     return "\n".join(lines)
+
+
+def _finite(obj):
+    """*obj* with every NaN as None (JSON has no NaN)."""
+    if isinstance(obj, dict):
+        return {k: _finite(v) for k, v in obj.items()}
+    if isinstance(obj, list):
+        return [_finite(v) for v in obj]
+    if isinstance(obj, float) and math.isnan(obj):
+        return None
+    return obj
 
 
 def main(argv=None) -> int:
@@ -163,7 +176,7 @@ def main(argv=None) -> int:
     out = run(args)
     print(report(out))
     if args.out:
-        args.out.write_text(json.dumps(out, indent=1, default=float) + "\n")
+        args.out.write_text(json.dumps(_finite(out), indent=1, default=float) + "\n")
     return 0
 
 

@@ -47,6 +47,7 @@ def test_report_names_every_parameter_the_worst_z_and_the_ced_errors(bench):
         "ced_relative_se": {"2": 2000 / 12000},
         "campaign_runs": 27,
         "calibration_runs": 40,
+        "calibration_runs_used": 41,
         "campaign_wall_s": 100.0,
         "calibration_wall_s": 800.0,
         "preset": "fast",
@@ -57,4 +58,9 @@ def test_report_names_every_parameter_the_worst_z_and_the_ced_errors(bench):
     text = bench.report(out)
     assert "worst |z|: 2.00" in text and "fixed" in text
     assert "CED 2 %: relative error -25.0%, relative se 16.7%" in text
-    assert "27 for the campaign, 40 for the calibration" in text
+    assert "27 for the campaign, 40 new for the calibration (41 used)" in text
+
+
+def test_json_has_no_nan(bench):
+    out = bench._finite({"worst_abs_z": float("nan"), "parameters": [{"se": float("nan")}]})
+    assert out == {"worst_abs_z": None, "parameters": [{"se": None}]}
