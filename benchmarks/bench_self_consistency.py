@@ -8,8 +8,11 @@ A campaign shaped like the study's (300 / 400 / 500 kPa; moistures 0 / 2 / 4 %
 with the masses of ``sandcal.calibrate.targets.STUDY_SELECTION``) is simulated
 at a known truth: the drive of the measured ``fast`` calibration
 (``benchmarks/calibrations/fast_cal2a_model_vs_experiment.csv``), CEDs of
-12,000 and 21,000 J/m^3 at 2 and 4 %, the bulk densities of
-``labdata/bulk_density.csv``, on a bed seed other than the calibration's, with
+12,000 and 21,000 J/m^3 at 2 and 4 %, the dry bulk density of
+``labdata/bulk_density.csv`` and moist ones ``--bulk-truth-factor`` (0.88) times
+the table's, whose values are the centres of the calibration's prior (so the
+data must move the bulk density 1.2 prior sd; ``--fixed-bulk`` fixes it at
+the truth instead), on a bed seed other than the calibration's, with
 lab-like noise (``sandcal.synth.dem_targets``). The same simulator is then
 calibrated against it. Printed: per parameter the truth, the estimate, its
 standard error and the z-score; the worst |z|; the CEDs' relative errors; the
@@ -35,9 +38,10 @@ BULK_CSV = ROOT / "labdata" / "bulk_density.csv"
 POINTS = (300.0, 400.0, 500.0)
 
 
-def study_truth(ceds: dict, drive_csv=DRIVE_CSV, bulk_csv=BULK_CSV):
+def study_truth(ceds: dict, drive_csv=DRIVE_CSV, bulk_csv=BULK_CSV, bulk_factor=1.0):
     """The known answer: the drive per point of *drive_csv* (its no-sand rows),
-    *ceds* (moisture [percent] -> J/m^3; 0 % is 0) and the bulk densities of *bulk_csv*."""
+    *ceds* (moisture [percent] -> J/m^3; 0 % is 0) and the bulk densities of
+    *bulk_csv*, the moist ones times *bulk_factor*."""
     from sandcal.io.labdata import read_bulk_density
     from sandcal.synth.dem_targets import CampaignTruth
 
@@ -49,7 +53,7 @@ def study_truth(ceds: dict, drive_csv=DRIVE_CSV, bulk_csv=BULK_CSV):
         period=dict(zip(drive.point_kPa, drive.period_s, strict=True)),
         t_stall=dict(zip(drive.point_kPa, drive.t_stall_Nm, strict=True)),
         ced={0.0: 0.0, **ceds},
-        bulk_density={m: bulk[m] for m in moist},
+        bulk_density={m: bulk[m] * (bulk_factor if m > 0 else 1.0) for m in moist},
     )
 
 
@@ -61,7 +65,9 @@ def run(args) -> dict:
     from sandcal.synth.dem_targets import dem_targets, recovery
 
     ceds = dict(zip((2.0, 4.0), args.ced, strict=True))
-    truth = study_truth(ceds)
+    factor = 1.0 if args.fixed_bulk else args.bulk_truth_factor
+    truth = study_truth(ceds, bulk_factor=factor)
+    prior = study_truth(ceds).bulk_density  # the table
     work = Path(args.workdir or tempfile.mkdtemp(prefix="sandcal-selfcons-"))
     sim = Simulator(preset=args.preset, workdir=work / "dem", mpi_ranks=1)
     masses = {m: list(STUDY_SELECTION[m]) for m in truth.moistures}
@@ -80,7 +86,8 @@ def run(args) -> dict:
     t1 = time.perf_counter()
     settings = Settings(
         bed_scatter_rpm=BED_SCATTER_RPM.get(args.preset, 0.0),
-        bulk_density=truth.bulk_density,
+        bulk_density=truth.bulk_density if args.fixed_bulk else prior,
+        calibrate_bulk=not args.fixed_bulk,
         max_runs=args.max_runs,
     )
     ds = calibrate(
@@ -169,6 +176,17 @@ def main(argv=None) -> int:
     ap.add_argument("--runs", type=int, default=2, help="runs (days) per moisture")
     ap.add_argument("--baseline-spread", type=float, default=25.0, help="[1/min]")
     ap.add_argument("--max-runs", type=int, default=80, help="cap on the calibration's DEM runs")
+    ap.add_argument(
+        "--bulk-truth-factor",
+        type=float,
+        default=0.88,
+        help="true moist bulk density / the table's (the prior centre) [1]",
+    )
+    ap.add_argument(
+        "--fixed-bulk",
+        action="store_true",
+        help="do not calibrate the bulk density: the calibration gets the true one",
+    )
     ap.add_argument(
         "--workdir", default=None, help="DEM runs and run cache (default: a temp folder)"
     )

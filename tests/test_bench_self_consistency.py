@@ -30,6 +30,8 @@ def test_truth_is_the_measured_fast_drive_and_the_labdata_bulk_densities(bench):
     assert truth.ced == {0.0: 0.0, 2.0: 12000.0, 4.0: 21000.0}
     bulk = read_bulk_density(ROOT / "labdata" / "bulk_density.csv")
     assert truth.bulk_density == {m: bulk[m] for m in (0.0, 2.0, 4.0)}
+    looser = bench.study_truth({2.0: 12000.0, 4.0: 21000.0}, bulk_factor=0.88)
+    assert looser.bulk_density == {0.0: bulk[0.0], 2.0: 0.88 * bulk[2.0], 4.0: 0.88 * bulk[4.0]}
 
 
 def test_report_names_every_parameter_the_worst_z_and_the_ced_errors(bench):

@@ -10,7 +10,7 @@ import xarray as xr
 from sandcal.calibrate import Settings, calibrate
 from sandcal.errors import Interrupted
 from sandcal.seam import SimParams, SimResult
-from sandcal.standin import DEFAULT_MASSES, DEFAULT_TRUTH, StandIn, make_targets
+from sandcal.standin import DEFAULT_MASSES, DEFAULT_TRUTH, StandIn, Truth, make_targets
 from sandcal.synth.dem_targets import (
     CampaignTruth,
     dem_targets,
@@ -49,7 +49,8 @@ def test_noise_free_simulator_gives_the_stand_ins_targets_draw_for_draw():
     # with a model without DEM noise the campaign is make_targets' exactly
     sim = StandIn(noise_rpm=0.0)
     ours = dem_targets(sim, TRUTH, DEFAULT_MASSES, noise_seed=3)
-    theirs = make_targets(sim, DEFAULT_TRUTH, DEFAULT_MASSES, seed=3)
+    same = Truth(TRUTH.period, TRUTH.t_stall, TRUTH.ced, TRUTH.bulk_density)  # the stand-in's
+    theirs = make_targets(sim, same, DEFAULT_MASSES, seed=3)
     ours.attrs, theirs.attrs = {}, {}
     xr.testing.assert_identical(ours, theirs)
 
@@ -151,7 +152,10 @@ def test_calibration_recovers_a_stand_in_campaign_built_on_other_beds():
     targets = dem_targets(sim, TRUTH, DEFAULT_MASSES, bed_seeds=(7,), noise_seed=1)
     ds = calibrate(targets, sim, settings=Settings(bulk_density=TRUTH.bulk_density))
     r = recovery(ds, TRUTH)
-    assert set(r.parameter.values) == {"period", "t_stall", "ced"}
+    assert set(r.parameter.values) == {"period", "t_stall", "ced", "bulk_density"}
+    # the bulk densities were inputs here: fixed, and equal to the truth
+    bulk = r.parameter == "bulk_density"
+    assert bool(r.fixed.where(bulk, drop=True).all())
     assert r.attrs["worst_abs_z"] < 3.0, r.to_dataframe()
     wet = (r.parameter == "ced") & (r.coordinate > 0)
     assert (r.relative_se.where(wet, drop=True) <= 0.25).all()

@@ -7,8 +7,12 @@ with the drive (period, T_stall) = (0.26 s, 3.0 N m) and (0.19 s, 3.5 N m);
 dry sand (1550 kg/m^3) at 10 and 11.5 kg; 2 % moisture (1318 kg/m^3, CED
 20,000 J/m^3) at 8 and 9.5 kg; bed seed 7 (the calibration fills seed 1 and
 its replicate seed 2); 2 runs, 6 rpm per run, 25 rpm baseline spread, noise
-seed 0. The bulk density is not calibrated yet: the calibration gets the true
-one through ``Settings.bulk_density``.
+seed 0. The 2 % bulk density is calibrated with the CED, from a prior centred
+7 % above the truth (1410 kg/m^3, ``PRIOR``); the dry one is the input.
+Measured 2026-12-15 (niced, beside a calibration): 14 calibration runs, worst
+|z| 1.88; CED 32,800 ± 6,800 J/m^3 (34 %), bulk density 1416 ± 141 kg/m^3:
+four moist smoke points do not move the bulk density off its prior, and its
+standard error (the prior's 141) says so.
 
 Why these points. Probes of the smoke model (steady rpm, bed seed 1 / seed 7;
 2026-12-15, sandcal commit a377a0e):
@@ -74,6 +78,9 @@ TRUTH = CampaignTruth(
 )
 MASSES = {0.0: [0.0, 10.0, 11.5], 2.0: [0.0, 8.0, 9.5]}
 BED_SEED = 7
+#: the centre of the calibration's bulk-density prior: 7 % (0.7 prior sd) off the
+#: truth at 2 %, so the data, not the prior, must bring it back
+PRIOR = {0.0: 1550.0, 2.0: 1410.0}
 
 #: smoke steady rpm at the truth, (moisture [percent], mass [kg], point [kPa])
 #: -> (bed seed 1, bed seed 7), probed 2026-12-15
@@ -100,7 +107,8 @@ def outcome(tmp_path_factory):
     settings = Settings(
         t_stall_guess=3.0,
         bed_scatter_rpm=BED_SCATTER,
-        bulk_density=TRUTH.bulk_density,
+        bulk_density=PRIOR,
+        calibrate_bulk=True,
         max_runs=40,
     )
     ds = calibrate(targets, sim, masses=MASSES, cache=work / "runs", settings=settings)
