@@ -32,3 +32,27 @@ def test_dem_noise_is_at_least_the_bed_to_bed_scatter():
     assert dem_noise(recs, Settings()) == pytest.approx(math.sqrt(8.0))
     s = Settings(bed_scatter_rpm=BED_SCATTER_RPM["fast"])
     assert dem_noise(recs, s) == BED_SCATTER_RPM["fast"]
+
+
+def test_friction_does_not_depend_on_the_order_of_the_runs():
+    """The records come in cache-key order, which changes with the model code's
+    hash: the friction per point must be the same in any order (the median)."""
+    import random
+
+    from sandcal.calibrate.search import friction
+
+    recs = []
+    for i, (per, t, rpm) in enumerate(((0.2, 3.0, 290.0), (0.19, 3.1, 305.0), (0.21, 2.9, 276.0))):
+        p = make_params(0.0, 0.0, per, t)
+        res = SimResult(status="ok", rpm=rpm, rpm_se=0.0, steady=True, friction_torque=0.02)
+        recs.append(Record(f"k{i}", p, res, cached=False, stage="t", tags={(0.0, 0.0, 400.0)}))
+    w = [rpm * 2 * math.pi / 60 for _, _, rpm in ((0, 0, 290.0), (0, 0, 305.0), (0, 0, 276.0))]
+    cs = sorted(
+        t * (1 / wi - per / (2 * math.pi))
+        for (per, t), wi in zip(((0.2, 3.0), (0.19, 3.1), (0.21, 2.9)), w, strict=True)
+    )
+    first = friction(recs, None)
+    assert first[400.0] == pytest.approx(cs[1])  # the median of the three
+    for seed in range(5):
+        random.Random(seed).shuffle(recs)
+        assert friction(recs, None) == first

@@ -217,10 +217,17 @@ def solve_wet(S, y, sig, settings, mo, keys, period, t_stall, th0=None):
 
 
 def friction(records: list[Record], problem: Problem) -> dict:
-    """Bearing friction ``c`` [N m s]: per point from the latest no-sand run
-    there (``c = T_stall (1/w - 1/w0)``), globally from the runs' friction torque."""
+    """Bearing friction ``c`` [N m s]: per point the median over the no-sand
+    runs there (``c = T_stall (1/w - 1/w0)``), globally the median of the runs'
+    friction torque over their speed.
+
+    The median of every run, not the "latest" one: the records come in the
+    order of their cache keys (hashes that change with the model code), so
+    anything that picks one run by position would make the calibration depend
+    on the code's hash. ``c`` is a constant of the motor model, so every
+    no-sand run at a point measures the same number up to its noise."""
     vals = []
-    per_point = {}
+    at_point: dict = {}
     for r in records:
         if not r.ok:
             continue
@@ -231,12 +238,12 @@ def friction(records: list[Record], problem: Problem) -> dict:
             w0 = 2 * math.pi / r.params.period
             c = r.params.t_stall * (1 / w - 1 / w0)
             for tag in r.tags:
-                per_point[tag[2]] = max(c, 0.0)
-    out = dict(per_point)
+                at_point.setdefault(tag[2], []).append(max(c, 0.0))
+    out = {p: float(np.median(v)) for p, v in at_point.items()}
     if vals:
         out[None] = float(np.median(vals))
-    elif per_point:
-        out[None] = float(np.median(list(per_point.values())))
+    elif out:
+        out[None] = float(np.median(list(out.values())))
     return out
 
 
