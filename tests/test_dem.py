@@ -281,3 +281,17 @@ def test_frozen_deep_bed_stays_put_and_leaves_a_free_paddle_unchanged(tmp_path, 
         r"^Total # of neighbors = (\d+)", (Path(b.workdir) / "log.lammps").read_text(), re.M
     )
     assert int(n_frz[-1]) < int(n_full[-1])
+
+
+def test_spheres_a_dense_insertion_cloud_cannot_take_go_into_a_second_one(tmp_path):
+    """An insertion cloud at 0.9 volume fraction (above random close packing)
+    cannot take every sphere: the rest go into a second cloud just above it, and
+    the settled bed holds the requested number of spheres."""
+    sim = Simulator("smoke", workdir=tmp_path, config={"fill": {"insert_fraction": 0.9}})
+    path, meta = sim.ensure_bed(SimParams(15.0, 0.0, 0.2, 3.0, bulk_density=1550.0))
+    n = cf.n_particles(15.0, sim.cfg, 1550.0)
+    assert meta["n_sand"] == n and f"sand {n}" in meta["log"]
+    log = (path.parent / "log.lammps").read_text()
+    first = int(re.search(r"Only inserted (\d+) particles out of", log).group(1))
+    assert 0 < first < n  # the first cloud really fell short
+    assert f"Created {n - first} atoms" in log

@@ -87,7 +87,10 @@ class Beds:
         z_lo = imp["clearance"] + imp["blade_height"] + imp["sphere_radius"] + 1.05 * r
         height = n_sand * 4 / 3 * math.pi * r**3 / (f["insert_fraction"] * area)
         z_hi = z_lo + max(height, 4 * r)
-        box_z = max(c["drum"]["height"], z_hi + 0.05, z_lo + imp["shaft_length"] + 0.05)
+        # a second cloud above the first takes any spheres the first could not
+        # place (random insertion gives up on the last few of a dense cloud)
+        z_hi2 = z_hi + max(6 * r, 0.25 * height)
+        box_z = max(c["drum"]["height"], z_hi2 + 0.05, z_lo + imp["shaft_length"] + 0.05)
         chunk = max(1, round(f["settle_chunk"] / dt))
         values = {
             **self._common_values(params.ced, dt),
@@ -102,6 +105,7 @@ class Beds:
             "R_core": r_core,
             "z_ins_lo": z_lo,
             "z_ins_hi": z_hi,
+            "z_ins_hi2": z_hi2,
             "d_overlap": 2.05 * r,
             "settle_steps": chunk,
             "settle_min": f["settle_min"],
