@@ -254,13 +254,17 @@ class Runner:
         finally:
             bar.close()
             self.wall_s += time.perf_counter() - t0
+        self.raise_if_interrupted()
+        return out
+
+    def raise_if_interrupted(self) -> None:
+        """Raise :class:`Interrupted` naming the first run stopped from outside, if any."""
         if self.interrupted:
             rec = self.interrupted[0]
             raise Interrupted(
                 f"{len(self.interrupted)} run(s) stopped from outside, the first "
                 f"at mass {rec.params.mass:g} kg: {rec.result.reason}"
             )
-        return out
 
     def run_chains(
         self, chains: list[list[tuple[SimParams, set, str]]], desc="staged simulations"

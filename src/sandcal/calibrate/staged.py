@@ -29,7 +29,6 @@ import time
 from concurrent.futures import FIRST_COMPLETED, ThreadPoolExecutor, wait
 from dataclasses import dataclass, replace
 
-from ..errors import Interrupted
 from ..seam import SimParams, SimResult
 from .runner import Record
 
@@ -175,12 +174,7 @@ def run_chains(runner, chains: list[list[Request]], desc: str = "staged simulati
     finally:
         bar.close()
         runner.wall_s += time.perf_counter() - t0
-    if runner.interrupted:
-        rec = runner.interrupted[0]
-        raise Interrupted(
-            f"{len(runner.interrupted)} run(s) stopped from outside, the first "
-            f"at mass {rec.params.mass:g} kg: {rec.result.reason}"
-        )
+    runner.raise_if_interrupted()
     return out
 
 
