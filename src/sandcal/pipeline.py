@@ -267,6 +267,8 @@ def calibrate(
     staged: bool = False,
     labdata: PathLike | None = "labdata",
     figures: bool = True,
+    coarse_preset: str | None = None,
+    fine_runs: int = 15,
 ) -> CalibrationOutput:
     """Calibrate against ``<processed>/trendlines.nc`` (or *trendlines*).
 
@@ -279,8 +281,12 @@ def calibrate(
     the points of one bed as one simulation with the drive stepped up
     (``Settings.staged``). The study's own
     calibration is read from *labdata* (where its tables are) and stored beside
-    the result. Writes ``calibration.nc``, ``model_vs_experiment.csv`` and the
-    calibration figures under ``figures/`` (unless *figures* is false).
+    the result. With *coarse_preset* (multi-fidelity, :mod:`sandcal.calibrate.multifidelity`)
+    a calibration with that preset runs first (from the cache where it has run
+    before; written to ``calibration_<coarse_preset>.nc``), and at most
+    *fine_runs* runs of *preset* correct it. Writes ``calibration.nc``,
+    ``model_vs_experiment.csv`` and the calibration figures under ``figures/``
+    (unless *figures* is false).
     """
     from .calibrate import calibrate as run_calibration
     from .io.calibration import write_calibration, write_model_vs_experiment
@@ -301,19 +307,40 @@ def calibrate(
         calibrate_bulk=calibrate_bulk,
         staged=staged,
     )
-    ds = run_calibration(
-        targets,
-        sim,
-        points=list(points),
-        moistures=moistures,
-        masses=masses,
-        cache=processed / "cache" / "runs",
-        workers=workers,
-        client=client,
-        settings=settings,
-        study=_study(labdata),
-    )
+    common = dict(points=list(points), moistures=moistures, masses=masses, workers=workers)
+    common |= dict(cache=processed / "cache" / "runs", client=client)
+    if coarse_preset is not None and coarse_preset != preset:
+        if kind != "dem":
+            from .errors import InputError
+
+            raise InputError(
+                "a multi-fidelity calibration (--coarse-preset) needs the DEM simulator", value=kind
+            )
+        ds = _multifidelity(
+            processed,
+            sim,
+            targets,
+            settings,
+            coarse_preset,
+            fine_runs,
+            labdata,
+            figures,
+            common,
+            dict(
+                trendlines=trendlines,
+                mpi_ranks=mpi_ranks,
+                t_stall_guess=t_stall_guess,
+                max_runs=max_runs,
+                seed=seed,
+                bulk_density=bulk_density,
+                calibrate_bulk=calibrate_bulk,
+                staged=staged,
+            ),
+        )
+    else:
+        ds = run_calibration(targets, sim, settings=settings, study=_study(labdata), **common)
     opts = {"points": ",".join(f"{p:g}" for p in points), "preset": preset}
+    opts |= {"coarse_preset": coarse_preset}
     opts |= {"simulator": kind, "workers": workers, "mpi_ranks": mpi_ranks}
     ds.attrs["command"] = "sandcal calibrate " + " ".join(
         f"--{k.replace('_', '-')} {v}" for k, v in opts.items() if v is not None
@@ -326,6 +353,47 @@ def calibrate(
     if figures:
         out.figures = calibration_figures(ds, processed / FIGURES)
     return out
+
+
+def _multifidelity(
+    processed, sim, targets, settings, coarse, fine_runs, labdata, figures, common, inputs
+):
+    """The coarse search (written as ``calibration_<coarse>.nc``), then the fine
+    correction (:func:`sandcal.calibrate.multifidelity.multifidelity`)."""
+    from dataclasses import replace
+
+    from .calibrate.calibration import search
+    from .calibrate.multifidelity import multifidelity
+    from .calibrate.result import assemble
+    from .io.calibration import write_calibration
+
+    c_sim, _k, _t, c_settings = _calibration_inputs(
+        processed,
+        "dem",
+        points=common["points"],
+        moistures=common["moistures"],
+        preset=coarse,
+        **inputs,
+    )
+    study = _study(labdata)
+    log.info("multi-fidelity: the %s calibration first", coarse)
+    st, wall = search(targets, c_sim, settings=c_settings, **common)
+    cds = assemble(st, wall, study)
+    cds.attrs["command"] = (
+        f"sandcal calibrate --preset {coarse} (the coarse half of a multi-fidelity calibration)"
+    )
+    write_calibration(cds, processed / f"calibration_{coarse}.nc")
+    fine = replace(settings, max_runs=min(settings.max_runs, fine_runs))
+    return multifidelity(
+        st,
+        sim,
+        cache=common["cache"],
+        workers=common["workers"],
+        client=common["client"],
+        settings=fine,
+        study=study,
+        coarse_wall_s=wall,
+    )
 
 
 def calibration_plan(

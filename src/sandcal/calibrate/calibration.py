@@ -58,6 +58,35 @@ def calibrate(
     xarray.Dataset
         Its variables are listed in :mod:`sandcal.calibrate.spec`.
     """
+    st, wall_s = search(
+        targets,
+        sim,
+        points=points,
+        moistures=moistures,
+        masses=masses,
+        cache=cache,
+        workers=workers,
+        client=client,
+        settings=settings,
+    )
+    return assemble(st, wall_s, study)
+
+
+def search(
+    targets,
+    sim,
+    *,
+    points=None,
+    moistures=None,
+    masses=None,
+    cache=None,
+    workers: int = 1,
+    client=None,
+    settings: Settings | None = None,
+) -> tuple[State, float]:
+    """The search of :func:`calibrate` without the result: its final
+    :class:`~sandcal.calibrate.search.State` and its wall time [s] (the start of
+    a multi-fidelity calibration, :mod:`.multifidelity`)."""
     settings = settings or Settings()
     if not isinstance(cache, RunCache):
         cache = RunCache(cache)
@@ -83,4 +112,4 @@ def calibrate(
         runner.n_new,
         sum(r.cached for r in runner.records.values()),
     )
-    return assemble(st, time.perf_counter() - t0, study)
+    return st, time.perf_counter() - t0

@@ -56,6 +56,14 @@ def _model_vs_experiment(st: State, moist, masses, pts) -> dict:
             out["mod_se"][i, j, k] = rec.result.rpm_se
             out["drift"][i, j, k] = d
             used[i, j, k] = rec.key
+        elif getattr(st, "predict_missing", False) and st.S is not None:
+            # multi-fidelity: no fine run here, the corrected surrogate's value;
+            # its error is one fine run's DEM noise (the correction's own)
+            params = st.theta.params(*key, st.settings.seed, st.settings.bulk_for(t.moisture))
+            out["mod"][i, j, k] = st.predict(key, params)
+            out["mod_se"][i, j, k] = st.sigma if t.mass > 0 else 0.0
+            out["drift"][i, j, k] = 0.0
+            used[i, j, k] = "surrogate"
     diff = out["mod"] - out["exp"]
     return {
         "experiment_rpm": out["exp"],

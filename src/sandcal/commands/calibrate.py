@@ -86,6 +86,21 @@ def add_arguments(p):
         help="do not calibrate the moist bulk densities: use the table's values as they are",
     )
     p.add_argument(
+        "--coarse-preset",
+        default=None,
+        metavar="PRESET",
+        help="multi-fidelity: calibrate with this (coarse, cheap) preset first, from the "
+        "cache where it has run before, then correct it with at most --fine-runs runs of "
+        "--preset (e.g. --preset r3mm --coarse-preset fast)",
+    )
+    p.add_argument(
+        "--fine-runs",
+        type=int,
+        default=15,
+        metavar="N",
+        help="most runs of --preset in a multi-fidelity calibration (default 15)",
+    )
+    p.add_argument(
         "--dry-run",
         action="store_true",
         help="print the planned simulations and their estimated cost, run nothing",
@@ -150,6 +165,8 @@ def run(args) -> int:
             client=client,
             labdata=args.labdata,
             figures=not args.no_figures,
+            coarse_preset=args.coarse_preset,
+            fine_runs=args.fine_runs,
             **kw,
         )
     finally:
