@@ -309,13 +309,15 @@ def calibrate(
     )
     common = dict(points=list(points), moistures=moistures, masses=masses, workers=workers)
     common |= dict(cache=processed / "cache" / "runs", client=client)
-    if coarse_preset is not None and coarse_preset != preset:
-        if kind != "dem":
-            from .errors import InputError
+    if coarse_preset is not None:
+        from .errors import InputError
 
+        if kind != "dem":
             raise InputError(
                 "a multi-fidelity calibration (--coarse-preset) needs the DEM simulator", value=kind
             )
+        if coarse_preset == preset or {coarse_preset, preset} == {"report", "r3mm"}:
+            raise InputError("--coarse-preset must differ from --preset", value=coarse_preset)
         ds = _multifidelity(
             processed,
             sim,
