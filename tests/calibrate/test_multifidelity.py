@@ -166,3 +166,25 @@ def test_coarse_preset_errors_are_exit_2(tmp_path, capsys, monkeypatch, extra, w
     assert rc == 2
     assert all(w in err for w in words) and "Traceback" not in err, err
     assert not (processed / "calibration.nc").exists()
+
+
+def test_summary_says_which_model_values_are_runs(result):
+    from sandcal.calibrate import summary
+
+    text = summary(result)
+    assert "multi-fidelity" in text
+    assert f"{36 - 9} of 36 model values are the corrected surrogate's" in text
+    # each ratio as a factor, e.g. "2 %/7.5 kg x0.61"
+    r = json.loads(result.attrs["fine_log_ratio"])
+    assert f"2 %/7.5 kg x{math.exp(r['2:7.5']):.2f}" in text
+
+
+def test_csv_names_the_source_of_each_model_value(result, tmp_path):
+    import pandas as pd
+
+    from sandcal.io.calibration import write_model_vs_experiment
+
+    csv = pd.read_csv(write_model_vs_experiment(result, tmp_path / "m.csv"), comment="#")
+    assert (csv.model_source == "surrogate").sum() == 27
+    runs = csv[csv.model_source == "run"]
+    assert len(runs) == 9 and set(runs.point_kPa) == {400.0} and (runs.mass_kg > 0).all()

@@ -63,6 +63,26 @@ def identification_notes(ds: xr.Dataset) -> list[str]:
     return notes
 
 
+def fidelity_notes(ds: xr.Dataset) -> list[str]:
+    """For a multi-fidelity calibration: what the model column is made of, and
+    the fine-to-coarse torque ratio per moisture and mass."""
+    a = ds.attrs
+    if "fidelity" not in a:
+        return []
+    n_sur = int(a.get("n_model_from_surrogate", 0))
+    ratio = json.loads(a.get("fine_log_ratio", "{}"))
+    text = ", ".join(
+        f"{k.replace(':', ' %/')} kg x{math.exp(v):.2f}"
+        for k, v in sorted(ratio.items(), key=lambda kv: tuple(map(float, kv[0].split(":"))))
+    )
+    return [
+        f"{a['fidelity']}; {n_sur} of {a['n_points']} model values are the corrected "
+        f"surrogate's, not runs ({a.get('coarse_preset', '?')} calibration: "
+        f"{a.get('coarse_n_simulations', '?')} runs)",
+        f"fine / coarse sand torque per moisture and mass: {text}",
+    ]
+
+
 def summary(ds: xr.Dataset) -> str:
     """The calibrated parameters beside the study's, the best mappings, model
     against experiment, the DEM runs and any failed run, as text."""
@@ -102,6 +122,7 @@ def summary(ds: xr.Dataset) -> str:
         f"{a['n_simulations_used']} used; noise {a['dem_noise_rpm']:.1f} rpm, tolerance "
         f"{a['tolerance_rpm']:.1f} rpm; simulation wall time {a['simulation_wall_s']:.1f} s"
     )
+    lines += fidelity_notes(ds)
     bound = json.loads(a.get("at_search_bound", "[]"))
     if bound:
         lines.append("at the search bound (no standard error): " + ", ".join(bound))

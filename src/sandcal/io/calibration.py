@@ -50,6 +50,15 @@ def open_calibration(path) -> xr.Dataset:
     return ds
 
 
+def _source(sel) -> str:
+    """``run`` (a simulation), ``surrogate`` (a multi-fidelity calibration's
+    corrected surrogate) or ``""`` (no model value)."""
+    if "model_sim_key" not in sel:
+        return ""
+    key = str(sel["model_sim_key"].values)
+    return "surrogate" if key == "surrogate" else ("run" if key else "")
+
+
 def model_vs_experiment_table(ds: xr.Dataset):
     """Long table (pandas DataFrame): one row per moisture x mass x point."""
     import pandas as pd
@@ -75,6 +84,7 @@ def model_vs_experiment_table(ds: xr.Dataset):
                         "experiment_rpm": e,
                         "experiment_rpm_se": float(sel["experiment_rpm_se"]),
                         "difference_rpm": float(sel["difference"]),
+                        "model_source": _source(sel),
                     }
                 )
     return pd.DataFrame(rows)
