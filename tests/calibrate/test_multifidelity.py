@@ -188,3 +188,40 @@ def test_csv_names_the_source_of_each_model_value(result, tmp_path):
     assert (csv.model_source == "surrogate").sum() == 27
     runs = csv[csv.model_source == "run"]
     assert len(runs) == 9 and set(runs.point_kPa) == {400.0} and (runs.mass_kg > 0).all()
+
+
+def test_benchmark_reads_a_finished_multifidelity_calibration(coarse_state, result, tmp_path):
+    import importlib.util
+    from pathlib import Path
+
+    from sandcal.calibrate.result import assemble
+    from sandcal.io.calibration import write_calibration
+
+    root = Path(__file__).resolve().parents[2]
+    spec = importlib.util.spec_from_file_location(
+        "bench_mf", root / "benchmarks" / "bench_multifidelity.py"
+    )
+    bench = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bench)
+    write_calibration(result, tmp_path / "calibration.nc")
+    write_calibration(assemble(coarse_state, 1.0), tmp_path / "calibration_fast.nc")
+    res = bench.run(tmp_path)
+    assert res["fit_r3mm"][0] == pytest.approx(result.attrs["rms_difference"])
+    assert res["fit_r3mm_runs_only"][2] == 9
+    # one table row per point with a fine run: the 9 middle points
+    assert len(res["pairs"]) == 9 and {r["point_kPa"] for r in res["pairs"]} == {400.0}
+    for r in res["pairs"]:
+        assert r["difference_rpm"] == pytest.approx(r["r3mm_rpm"] - r["fast_rpm"])
+    # the first round, at the coarse answer: 9 runs, each beside its coarse twin
+    first = res["first_round"]
+    assert len(first) == 9
+    assert sorted((r["moisture"], r["mass_kg"]) for r in first) == sorted(
+        (k[0], k[1]) for k in correction_points(coarse_state.problem)
+    )
+    for r in first:
+        # a coarse run is rarely at the final coarse answer itself: its drift says how far
+        assert r["same_parameters"] or math.isfinite(r["fast_drift_rpm"])
+        # the fine stand-in's bed resists less, so its paddle turns no slower
+        assert r["r3mm_rpm"] >= r["fast_rpm"] - 3 * 3.0
+    text = bench.show(res)
+    assert "fit_r3mm_runs_only" in text and "r3mm (corrected)" in text

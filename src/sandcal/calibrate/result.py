@@ -156,6 +156,9 @@ def _simulations(recs) -> dict:
         "sim_stage": np.array([r.stage for r in recs], **text),
         "sim_cached": np.array([int(r.cached) for r in recs]),
         "sim_retry_of": np.array([r.retry_of for r in recs], **text),
+        "sim_targets": np.array(
+            [";".join(f"{mo:g}:{m:g}:{p:g}" for mo, m, p in sorted(r.tags)) for r in recs], **text
+        ),
     }
 
 

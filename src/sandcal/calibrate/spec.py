@@ -107,6 +107,9 @@ SIMULATIONS: dict[str, Var] = {
     "sim_stage": Var("", "calibration phase that requested the run", (SIM,)),
     "sim_cached": Var("1", "1 where the result came from the run cache", (SIM,)),
     "sim_retry_of": Var("", "key of the failed run this one retries", (SIM,)),
+    "sim_targets": Var(
+        "", "target points the run was made for, 'moisture:mass:point' joined by ';'", (SIM,)
+    ),
 }
 
 
