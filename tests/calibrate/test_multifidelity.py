@@ -225,3 +225,24 @@ def test_benchmark_reads_a_finished_multifidelity_calibration(coarse_state, resu
         assert r["r3mm_rpm"] >= r["fast_rpm"] - 3 * 3.0
     text = bench.show(res)
     assert "fit_r3mm_runs_only" in text and "r3mm (corrected)" in text
+
+
+def test_check_runs_go_to_the_points_that_drifted_most(coarse_state):
+    ds = multifidelity(coarse_state, FINE, settings=Settings(max_runs=11))
+    assert ds.attrs["n_simulations_new"] == 11
+    checks = [i for i, s in enumerate(ds.sim_stage.values) if str(s).startswith("fine check")]
+    assert len(checks) == 2
+    # the two checked points are those whose first run lay farthest (by the corrected
+    # surrogate) from the final parameters, among the 9: the full run's drifts say which
+    full = multifidelity(coarse_state, FINE, settings=Settings(max_runs=9))
+    drift = {
+        (float(m), float(k)): float(full.model_drift.sel(moisture=m, mass=k, point=400.0))
+        for m in full.moisture.values
+        for k in full.mass.values
+        if k > 0 and np.isfinite(full.model_drift.sel(moisture=m, mass=k, point=400.0))
+    }
+    top = sorted(drift, key=lambda g: -drift[g])[:2]
+    got = sorted(
+        tuple(float(x) for x in str(ds.sim_targets.values[i]).split(":")[:2]) for i in checks
+    )
+    assert got == sorted(top)

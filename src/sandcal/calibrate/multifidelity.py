@@ -124,6 +124,18 @@ class FineState(State):
             self.problem, self.S, y, ybase, sig, self.settings, self.theta, self.wet_open
         )
 
+    def needed(self, only_missing=False):
+        """As :meth:`State.needed`, the points without a fine run first, then
+        by decreasing drift: when the fine-run budget is short, it goes to the
+        points the new parameters moved most."""
+        reqs = super().needed(only_missing)
+
+        def drift(req):
+            (key,) = req[1]
+            return self.best_record(key)[1]
+
+        return sorted(reqs, key=lambda r: -drift(r))
+
 
 def correction_points(problem) -> list[tuple]:
     """One fine point per moisture and mass with sand: at the middle pressure."""

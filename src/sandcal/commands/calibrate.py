@@ -98,7 +98,8 @@ def add_arguments(p):
         type=int,
         default=15,
         metavar="N",
-        help="most runs of --preset in a multi-fidelity calibration (default 15)",
+        help="most new runs of --preset in a multi-fidelity calibration (default 15; "
+        "runs in the cache do not count)",
     )
     p.add_argument(
         "--dry-run",
