@@ -23,7 +23,7 @@ import logging
 import os
 import shlex
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 from .fit import FREE_K, MIN_POINTS, R2_MIN
@@ -292,13 +292,8 @@ def calibrate(
     from .io.calibration import write_calibration, write_model_vs_experiment
 
     processed = Path(processed)
-    sim, kind, targets, settings = _calibration_inputs(
-        processed,
-        sim,
+    inputs = dict(
         trendlines=trendlines,
-        points=points,
-        moistures=moistures,
-        preset=preset,
         mpi_ranks=mpi_ranks,
         t_stall_guess=t_stall_guess,
         max_runs=max_runs,
@@ -306,6 +301,9 @@ def calibrate(
         bulk_density=bulk_density,
         calibrate_bulk=calibrate_bulk,
         staged=staged,
+    )
+    sim, kind, targets, settings = _calibration_inputs(
+        processed, sim, points=points, moistures=moistures, preset=preset, **inputs
     )
     common = dict(points=list(points), moistures=moistures, masses=masses, workers=workers)
     common |= dict(cache=processed / "cache" / "runs", client=client)
@@ -318,27 +316,8 @@ def calibrate(
             )
         if coarse_preset == preset or {coarse_preset, preset} == {"report", "r3mm"}:
             raise InputError("--coarse-preset must differ from --preset", value=coarse_preset)
-        ds = _multifidelity(
-            processed,
-            sim,
-            targets,
-            settings,
-            coarse_preset,
-            fine_runs,
-            labdata,
-            figures,
-            common,
-            dict(
-                trendlines=trendlines,
-                mpi_ranks=mpi_ranks,
-                t_stall_guess=t_stall_guess,
-                max_runs=max_runs,
-                seed=seed,
-                bulk_density=bulk_density,
-                calibrate_bulk=calibrate_bulk,
-                staged=staged,
-            ),
-        )
+        fine = replace(settings, max_runs=min(settings.max_runs, fine_runs))
+        ds = _multifidelity(processed, sim, targets, fine, coarse_preset, labdata, common, inputs)
     else:
         ds = run_calibration(targets, sim, settings=settings, study=_study(labdata), **common)
     opts = {"points": ",".join(f"{p:g}" for p in points), "preset": preset}
@@ -357,13 +336,10 @@ def calibrate(
     return out
 
 
-def _multifidelity(
-    processed, sim, targets, settings, coarse, fine_runs, labdata, figures, common, inputs
-):
+def _multifidelity(processed, sim, targets, fine, coarse, labdata, common, inputs):
     """The coarse search (written as ``calibration_<coarse>.nc``), then the fine
-    correction (:func:`sandcal.calibrate.multifidelity.multifidelity`)."""
-    from dataclasses import replace
-
+    correction with the settings *fine*
+    (:func:`sandcal.calibrate.multifidelity.multifidelity`)."""
     from .calibrate.calibration import search
     from .calibrate.multifidelity import multifidelity
     from .calibrate.result import assemble
@@ -385,7 +361,6 @@ def _multifidelity(
         f"sandcal calibrate --preset {coarse} (the coarse half of a multi-fidelity calibration)"
     )
     write_calibration(cds, processed / f"calibration_{coarse}.nc")
-    fine = replace(settings, max_runs=min(settings.max_runs, fine_runs))
     return multifidelity(
         st,
         sim,
