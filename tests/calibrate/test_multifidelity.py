@@ -246,3 +246,13 @@ def test_check_runs_go_to_the_points_that_drifted_most(coarse_state):
         tuple(float(x) for x in str(ds.sim_targets.values[i]).split(":")[:2]) for i in checks
     )
     assert got == sorted(top)
+
+
+def test_report_marks_the_surrogate_values(result):
+    from sandcal.report.sections.calibration import calibration_sections
+
+    mapping, mve, _runs = calibration_sections(result, [])
+    assert "multi-fidelity" in mapping.render()
+    html = mve.render()
+    assert html.count(" (s)</td>") == 27
+    assert "corrected surrogate" in html

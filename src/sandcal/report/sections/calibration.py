@@ -102,6 +102,10 @@ def _add_mappings(mapping: Section, cal, ident, sim_name) -> None:
 
         for note in identification_notes(cal):
             mapping.add(f'<p class="missing">{esc(note)}</p>')
+    from ...calibrate.summary import fidelity_notes
+
+    for note in fidelity_notes(cal):
+        mapping.add(f'<p class="note">{esc(note)}</p>')
     bound = json_attr(cal, "at_search_bound", []) or []
     if bound:
         mapping.add(
@@ -232,7 +236,14 @@ def _add_model_vs_experiment(mve: Section, cal) -> None:
     mve.add(
         '<p class="note">Experiment: baseline-corrected trendline rpm pooled over the runs, '
         "± its standard error; model: simulated steady rpm at the calibrated parameters. "
-        "Laid out like the study's Tables 5–7.</p>"
+        "Laid out like the study's Tables 5–7."
+        + (
+            " A model value marked (s) is the corrected surrogate's, not a run "
+            "(a multi-fidelity calibration)."
+            if "fidelity" in cal.attrs
+            else ""
+        )
+        + "</p>"
     )
     if "experiment_rpm" not in cal:
         return
@@ -248,7 +259,7 @@ def _add_model_vs_experiment(mve: Section, cal) -> None:
             s = sel.sel(point=p)
             per = num(cal, "period", point=p)
             head = f"{fmt(float(p))} kPa (period {fmt(per)} s)"
-            rows.append([head, "model [rpm]", *[r1(num(s, "model_rpm", mass=k)) for k in masses]])
+            rows.append([head, "model [rpm]", *[_model_cell(s, k) for k in masses]])
             rows.append(
                 [
                     "",
@@ -269,6 +280,15 @@ def _add_model_vs_experiment(mve: Section, cal) -> None:
                 caption=f"{fmt(float(m))} % moisture (CED {fmt(num(cal, 'ced', moisture=m))} J/m³)",
             )
         )
+
+
+def _model_cell(s, k):
+    """The model rpm at mass *k*; marked "(s)" where a multi-fidelity
+    calibration took it from the corrected surrogate instead of a run."""
+    v = r1(num(s, "model_rpm", mass=k))
+    if "model_sim_key" in s and str(s["model_sim_key"].sel(mass=k).values) == "surrogate":
+        return Cell(f"{fmt(v)} (s)")
+    return v
 
 
 def _add_simulations(runs: Section, cal) -> None:
