@@ -145,6 +145,47 @@ def first_round(fine, coarse) -> list[dict]:
     return rows
 
 
+def fast_twins(processed: Path, coarse: str = "fast", workers: int = 1) -> list[dict]:
+    """Run the coarse model at exactly the parameters of the first fine round
+    (through the run cache, so a twin run before costs nothing): the coarse
+    search is traced again from the cache, and each correction point of
+    :func:`sandcal.calibrate.multifidelity.correction_points` is run at its
+    answer, as the multi-fidelity calibration runs the fine model there."""
+    from sandcal import pipeline
+    from sandcal.calibrate.calibration import search
+    from sandcal.calibrate.multifidelity import correction_points
+    from sandcal.calibrate.runner import Runner
+
+    c_sim, _k, targets, settings = pipeline._calibration_inputs(
+        processed, "dem", points=(300.0, 400.0, 500.0), moistures=None, preset=coarse
+    )
+    cache = processed / "cache" / "runs"
+    st, _ = search(targets, c_sim, cache=cache, settings=settings, workers=workers)
+    reqs = []
+    for key in correction_points(st.problem):
+        mo, m, p = key
+        params = st.theta.params(mo, m, p, settings.seed, settings.bulk_for(mo))
+        reqs.append((params, {key}, "fast twin"))
+    runner = Runner(c_sim, st.runner.cache, workers=workers)
+    rows = []
+    for rec in runner.run(reqs, desc="fast twins"):
+        (mo, m, p) = sorted(rec.tags)[0]
+        rows.append(
+            {
+                "moisture": mo,
+                "mass_kg": m,
+                "point_kPa": p,
+                "key": rec.key,
+                "params": rec.params.as_dict(),
+                "fast_rpm": rec.result.rpm,
+                "fast_rpm_se": rec.result.rpm_se,
+                "fast_sand_torque": rec.result.sand_torque,
+                "cached": rec.cached,
+            }
+        )
+    return rows
+
+
 def parameters(ds) -> dict:
     out = {}
     for p in ds.point.values:
@@ -250,7 +291,25 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--processed", default="processed", type=Path)
     ap.add_argument("--out", default=None, type=Path, help="write the figures as JSON")
+    ap.add_argument(
+        "--fast-twins",
+        action="store_true",
+        help="only run (or read from the cache) the fast model at the parameters of the "
+        "first fine round, and print them; before or while the calibration runs",
+    )
+    ap.add_argument("--workers", type=int, default=1)
     args = ap.parse_args(argv)
+    if args.fast_twins:
+        rows = fast_twins(args.processed, workers=args.workers)
+        for r in rows:
+            print(
+                f"{r['moisture']:g} % {r['mass_kg']:g} kg {r['point_kPa']:g} kPa: fast "
+                f"{r['fast_rpm']:.1f} ± {r['fast_rpm_se']:.1f} rpm, sand torque "
+                f"{r['fast_sand_torque']:.3f} N m {'(cached)' if r['cached'] else ''}"
+            )
+        if args.out:
+            args.out.write_text(json.dumps(rows, indent=1, default=str))
+        return 0
     res = run(args.processed)
     print(show(res))
     if args.out:
