@@ -34,6 +34,24 @@ def test_dem_noise_is_at_least_the_bed_to_bed_scatter():
     assert dem_noise(recs, s) == BED_SCATTER_RPM["fast"]
 
 
+def test_pooled_noise_weighs_replicates_and_bed_scatter_by_their_dof():
+    from dataclasses import replace
+
+    from sandcal.calibrate.settings import BED_SCATTER_DOF
+
+    # one replicate pair 21.2 rpm apart (the fast demo's), runs' se 4.5-7
+    recs = [_rec("a", 200.5, 7.0), _rec("b", 150.0, 4.5), _rec("c", 221.7, 4.5, 2, "a")]
+    s = Settings(bed_scatter_rpm=8.1)
+    assert dem_noise(recs, s) == pytest.approx(21.2 / math.sqrt(2))  # the larger
+    pooled = math.sqrt((21.2**2 / 2 + BED_SCATTER_DOF * 8.1**2) / (1 + BED_SCATTER_DOF))
+    assert dem_noise(recs, replace(s, pool_noise=True)) == pytest.approx(pooled)
+    assert 8.1 < pooled < 21.2 / math.sqrt(2)
+    # no replicate: the bed scatter itself; never below the runs' own errors
+    assert dem_noise(recs[:2], replace(s, pool_noise=True)) == pytest.approx(8.1)
+    big = [_rec("a", 200.0, 12.0), _rec("b", 150.0, 12.0)]
+    assert dem_noise(big, replace(s, pool_noise=True)) == pytest.approx(12.0)
+
+
 def test_friction_does_not_depend_on_the_order_of_the_runs():
     """The records come in cache-key order, which changes with the model code's
     hash: the friction per point must be the same in any order (the median)."""

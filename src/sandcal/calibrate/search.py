@@ -17,7 +17,7 @@ import numpy as np
 
 from ..seam import SimParams
 from .runner import Record, Runner, make_params
-from .settings import Settings, omega, soft_l1
+from .settings import BED_SCATTER_DOF, Settings, omega, soft_l1
 from .surrogate import Surrogate
 from .targets import Problem
 
@@ -250,7 +250,8 @@ def friction(records: list[Record], problem: Problem) -> dict:
 def dem_noise(records: list[Record], settings: Settings) -> float:
     """DEM noise of one run's rpm [1/min]: the larger of the runs' own standard
     errors, the seed-replicate scatter and the bed-to-bed scatter measured for
-    the simulator (``settings.bed_scatter_rpm``)."""
+    the simulator (``settings.bed_scatter_rpm``); with ``settings.pool_noise``
+    the last two pooled by their degrees of freedom."""
     se = [
         r.result.rpm_se
         for r in records
@@ -262,9 +263,13 @@ def dem_noise(records: list[Record], settings: Settings) -> float:
         if r.replicate_of and r.ok and r.replicate_of in by_key and by_key[r.replicate_of].ok:
             reps.append((r.result.rpm - by_key[r.replicate_of].result.rpm) ** 2 / 2)
     s = float(np.median(se)) if se else 0.0
+    bed = settings.bed_scatter_rpm
+    if settings.pool_noise and bed > 0:
+        pooled = (sum(reps) + BED_SCATTER_DOF * bed**2) / (len(reps) + BED_SCATTER_DOF)
+        return max(s, settings.min_noise_rpm, math.sqrt(pooled))
     if reps:
         s = max(s, math.sqrt(float(np.mean(reps))))
-    return max(s, settings.min_noise_rpm, settings.bed_scatter_rpm)
+    return max(s, settings.min_noise_rpm, bed)
 
 
 @dataclass

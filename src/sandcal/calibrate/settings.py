@@ -16,6 +16,9 @@ RAD_PER_RPM = 2.0 * math.pi / 60.0
 #: ``report`` is not measured yet (five fills and runs of 32,000 spheres): its
 #: calibrations fall back to the runs' errors and seed replicates.
 BED_SCATTER_RPM = {"fast": 8.1, "smoke": 8.4}
+#: Degrees of freedom of a BED_SCATTER_RPM value: the 5 seeds of the point where
+#: the scatter was largest (``Settings.pool_noise`` weighs it by them).
+BED_SCATTER_DOF = 4
 
 
 def omega(rpm):
@@ -77,6 +80,13 @@ class Settings:
         bed that is looser than a poured one.
     bulk_bounds : tuple
         Search bounds of the bulk density, as fractions of the prior centre.
+    pool_noise : bool
+        The DEM noise from the seed replicates (one degree of freedom per pair)
+        *pooled* with the measured bed-to-bed scatter (``BED_SCATTER_DOF``
+        degrees of freedom), ``sqrt((sum d^2/2 + dof s_bed^2) / (n_pairs + dof))``,
+        instead of the larger of the two: one replicate pair alone is a
+        chi-square(1) estimate, off by a factor 2 either way one time in four.
+        False (the default): the larger.
     staged : bool
         Run the requests of one round that share a bed (same mass, CED, bulk
         density, seed) as one staged simulation, the drives in increasing
@@ -100,6 +110,7 @@ class Settings:
     bulk_prior_rel: float = 0.10
     bulk_bounds: tuple = (0.6, 1.25)
     staged: bool = False
+    pool_noise: bool = False
 
     def bulk_calibrated(self, moisture: float) -> bool:
         """Whether the bulk density at *moisture* is calibrated (a moist
