@@ -132,6 +132,8 @@ def test_fine_runs_within_budget_and_the_table_says_which_value_is_a_run(coarse_
     assert len(r) == 9
     assert np.median(list(r.values())) == pytest.approx(math.log(FACTOR), abs=0.15)
     assert float(result.attrs["rms_difference"]) < 20.0
+    # the noise is at least the coarse calibration's (the surrogate's shape is coarse)
+    assert result.attrs["dem_noise_rpm"] >= coarse_state.sigma
 
 
 def _at(ds, mo, m, p):

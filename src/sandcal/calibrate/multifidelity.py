@@ -18,6 +18,10 @@ corrected surrogate, and a fine point is run again only where the new
 parameters move it by more than the DEM noise tolerance, within a budget of
 fine runs (``Settings.max_runs`` of the fine runner).
 
+The DEM noise (the weights, the tolerance, the errors) is the larger of the fine
+runs' own and the coarse calibration's: the fine preset's bed-to-bed scatter is
+not measured, and most model values come from the coarse surrogate's shape.
+
 The model column of the result is the fine run at the points that have one and
 the corrected surrogate at the others (``model_sim_key`` = ``"surrogate"``); the
 summary says how many of each. The coarse runs are not repeated: they come from
@@ -118,7 +122,9 @@ class FineState(State):
         recs = self.records()
         self.S = Corrected(self.coarse, recs)
         ok = [r for r in recs if r.ok and r.params.mass > 0]
-        self.sigma = dem_noise(recs, self.settings) if ok else self.coarse_sigma
+        # most model values come from the coarse surrogate's shape: its noise is a floor
+        fine = dem_noise(recs, self.settings) if ok else 0.0
+        self.sigma = max(fine, self.coarse_sigma)
         y, ybase, sig = self.weights()
         self.theta = solve(
             self.problem, self.S, y, ybase, sig, self.settings, self.theta, self.wet_open
