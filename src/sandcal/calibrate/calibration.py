@@ -107,6 +107,13 @@ def search(
             replicates(st)
     st.converge("final check")
     st.refresh()
+    for _ in range(settings.verify_rounds):
+        reqs = st.unverified()
+        if not reqs or runner.budget_left() <= 0:
+            break
+        log.info("verify: %d points at the final parameters", len(reqs))
+        runner.run(reqs, desc="verify at the final parameters")
+        st.refresh()
     log.info(
         "calibration used %d new simulations (%d from the cache)",
         runner.n_new,

@@ -363,6 +363,24 @@ class State:
                 reqs.append((params, {key}, "verify" if rec else "explore"))
         return reqs
 
+    def unverified(self):
+        """Requests at the current parameters for every point with sand whose
+        closest run is not at them (the verification rounds,
+        ``Settings.verify_rounds``): the surrogate's drift cannot see a
+        response that jumps, so only a run at the parameters says what the
+        model does there."""
+        reqs = []
+        for key in sorted(self.active):
+            if key[1] <= 0:  # no sand: the motor formula, exact at any drive
+                continue
+            rec, drift = self.best_record(key)
+            params = self.theta.params(
+                key[0], key[1], key[2], self.settings.seed, self.settings.bulk_for(key[0])
+            )
+            if (rec is None or drift > 0.0) and not self.failed_at(key, params):
+                reqs.append((params, {key}, "verify final"))
+        return reqs
+
     def converge(self, phase: str, only_missing=False, max_rounds=None):
         max_rounds = max_rounds or self.settings.max_rounds
         for _ in range(max_rounds):

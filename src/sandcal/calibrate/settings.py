@@ -87,6 +87,12 @@ class Settings:
         instead of the larger of the two: one replicate pair alone is a
         chi-square(1) estimate, off by a factor 2 either way one time in four.
         False (the default): the larger.
+    verify_rounds : int
+        After the search, run every point with sand whose closest run is not
+        at the final parameters at them, and solve again; this many rounds
+        (:meth:`State.unverified`). 0 (the default): the table holds the
+        closest runs, up to the tolerance away by the surrogate (which does
+        not see a response that jumps; ``benchmarks/bench_verify.py``).
     staged : bool
         Run the requests of one round that share a bed (same mass, CED, bulk
         density, seed) as one staged simulation, the drives in increasing
@@ -111,6 +117,7 @@ class Settings:
     bulk_bounds: tuple = (0.6, 1.25)
     staged: bool = False
     pool_noise: bool = False
+    verify_rounds: int = 0
 
     def bulk_calibrated(self, moisture: float) -> bool:
         """Whether the bulk density at *moisture* is calibrated (a moist
