@@ -210,6 +210,7 @@ def _calibration_inputs(
     bulk_density=None,
     calibrate_bulk=True,
     staged=False,
+    verify_rounds=0,
 ):
     """The simulator, its kind (or None), the targets and the settings of a calibration."""
     from .calibrate import Settings
@@ -231,6 +232,7 @@ def _calibration_inputs(
         bulk_density=_bulk_density(bulk_density, targets, moistures),
         calibrate_bulk=bool(calibrate_bulk),
         staged=bool(staged),
+        verify_rounds=int(verify_rounds),
     )
     return sim, kind, targets, settings
 
@@ -265,6 +267,7 @@ def calibrate(
     bulk_density: PathLike | None = None,
     calibrate_bulk: bool = True,
     staged: bool = False,
+    verify_rounds: int = 0,
     labdata: PathLike | None = "labdata",
     figures: bool = True,
     coarse_preset: str | None = None,
@@ -279,7 +282,8 @@ def calibrate(
     *calibrate_bulk* (the default) the moist values are the centres of a prior
     and are calibrated with the CED, else they are fixed inputs. *staged* runs
     the points of one bed as one simulation with the drive stepped up
-    (``Settings.staged``). The study's own
+    (``Settings.staged``); *verify_rounds* runs the table's points at the final
+    parameters (``Settings.verify_rounds``). The study's own
     calibration is read from *labdata* (where its tables are) and stored beside
     the result. With *coarse_preset* (multi-fidelity, :mod:`sandcal.calibrate.multifidelity`)
     a calibration with that preset runs first (from the cache where it has run
@@ -301,6 +305,7 @@ def calibrate(
         bulk_density=bulk_density,
         calibrate_bulk=calibrate_bulk,
         staged=staged,
+        verify_rounds=verify_rounds,
     )
     sim, kind, targets, settings = _calibration_inputs(
         processed, sim, points=points, moistures=moistures, preset=preset, **inputs

@@ -46,3 +46,25 @@ def test_a_verification_round_respects_the_run_budget(targets):
     cap = plain.attrs["n_simulations_new"] + 2
     ds = calibrate(targets, SIM, settings=Settings(verify_rounds=2, max_runs=cap))
     assert ds.attrs["n_simulations_new"] == cap
+
+
+def test_cli_option_reaches_the_settings(tmp_path, monkeypatch, capsys):
+    import json
+
+    import xarray as xr
+
+    import sandcal.fit
+    import sandcal.io.trendlines
+    from sandcal.cli import main
+
+    processed = tmp_path / "processed"
+    processed.mkdir()
+    (processed / "trendlines.nc").write_bytes(b"")
+    tg = make_targets(SIM, seed=5)
+    monkeypatch.setattr(sandcal.io.trendlines, "open_trendlines", lambda path: xr.Dataset())
+    monkeypatch.setattr(sandcal.fit, "calibration_targets", lambda trend, points: tg)
+    argv = ["calibrate", "--processed", str(processed), "--simulator", "standin", "--no-figures"]
+    assert main([*argv, "--verify-rounds", "1"]) == 0
+    ds = xr.open_dataset(processed / "calibration.nc")
+    assert json.loads(ds.attrs["settings"])["verify_rounds"] == 1
+    assert "verify final" in {str(s) for s in ds.sim_stage.values}

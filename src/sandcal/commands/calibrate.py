@@ -86,6 +86,15 @@ def add_arguments(p):
         help="do not calibrate the moist bulk densities: use the table's values as they are",
     )
     p.add_argument(
+        "--verify-rounds",
+        type=int,
+        default=0,
+        metavar="N",
+        help="after the search, run every point with sand at the final parameters and solve "
+        "again, N times, so the model table is the model at its answer (default 0: the table "
+        "holds the closest runs, up to the tolerance away)",
+    )
+    p.add_argument(
         "--coarse-preset",
         default=None,
         metavar="PRESET",
@@ -148,6 +157,7 @@ def run(args) -> int:
         bulk_density=args.bulk_density,
         calibrate_bulk=not args.fixed_bulk_density,
         staged=args.staged,
+        verify_rounds=args.verify_rounds,
     )
     if args.dry_run:
         rows = pipeline.calibration_plan(args.processed, args.simulator, **kw)
