@@ -28,15 +28,32 @@ def test_without_verification_the_table_holds_runs_away_from_the_answer(targets)
 
 def test_verification_runs_the_table_at_the_final_parameters(targets):
     plain = calibrate(targets, SIM)
-    ds = calibrate(targets, SIM, settings=Settings(verify_rounds=2))
+    ds = calibrate(targets, SIM, settings=Settings(verify_rounds=2, max_runs=200))
     drift = _sand_drift(ds)
     n_off = int((_sand_drift(plain) > 0).sum())
     # each round runs the points whose closest run was not at the parameters
     assert ds.attrs["n_simulations_new"] >= plain.attrs["n_simulations_new"] + n_off
     stages = [str(s) for s in ds.sim_stage.values]
     assert sum(s == "verify final" for s in stages) >= n_off
-    # after the last round the parameters move only by the last runs' noise
-    assert np.median(drift) < 0.5 * ds.attrs["dem_noise_rpm"]
+    # the answer is the one the last round was run at: every table value is a run there
+    assert (drift == 0.0).all()
+    keys = set(ds.model_sim_key.sel(mass=ds.mass[ds.mass > 0]).values.ravel()) - {""}
+    i = [k in keys for k in ds.sim_key.values]
+    for p in ds.point.values:
+        at_p = [
+            j
+            for j, ok in enumerate(i)
+            if ok
+            and abs(ds.sim_period.values[j] - float(ds.period.sel(point=p)))
+            < 1e-5 * float(ds.period.sel(point=p))
+        ]
+        assert at_p
+    # and the surrogate refitted on them would hardly move (the stand-in is smooth)
+    assert 0.0 <= ds.attrs["verify_moved_rpm"] <= ds.attrs["tolerance_rpm"]
+    from sandcal.calibrate import summary
+
+    assert "verified: every point with sand was run at the reported parameters" in summary(ds)
+    assert "(converged)" in summary(ds)
     # the stand-in's response is smooth: verified or not, the same fit
     assert ds.attrs["rms_difference"] == pytest.approx(plain.attrs["rms_difference"], abs=3.0)
 
@@ -46,6 +63,12 @@ def test_a_verification_round_respects_the_run_budget(targets):
     cap = plain.attrs["n_simulations_new"] + 2
     ds = calibrate(targets, SIM, settings=Settings(verify_rounds=2, max_runs=cap))
     assert ds.attrs["n_simulations_new"] == cap
+    # the points the cap left out are named as not run at the answer
+    n_off = int((_sand_drift(ds) > 0).sum())
+    assert n_off > 0 and ds.attrs["n_unverified"] == n_off
+    from sandcal.calibrate import summary
+
+    assert f"{n_off} points with sand were not run at them" in summary(ds)
 
 
 def test_cli_option_reaches_the_settings(tmp_path, monkeypatch, capsys):

@@ -107,16 +107,46 @@ def search(
             replicates(st)
     st.converge("final check")
     st.refresh()
-    for _ in range(settings.verify_rounds):
-        reqs = st.unverified()
-        if not reqs or runner.budget_left() <= 0:
-            break
-        log.info("verify: %d points at the final parameters", len(reqs))
-        runner.run(reqs, desc="verify at the final parameters")
-        st.refresh()
+    verify(st, runner)
     log.info(
         "calibration used %d new simulations (%d from the cache)",
         runner.n_new,
         sum(r.cached for r in runner.records.values()),
     )
     return st, time.perf_counter() - t0
+
+
+def verify(st: State, runner: Runner) -> None:
+    """The verification rounds (``Settings.verify_rounds``): run every point
+    with sand whose closest run is not at the current parameters, refit, and
+    again. After the last round the parameters stay those the last runs were
+    made at (``st.theta_fixed``), so the table is the model at the reported
+    answer; ``st.verify_moved`` [1/min] is how far the refitted surrogate's own
+    optimum would still move the points (the largest change of a predicted
+    rpm): more than the tolerance means the search has not converged, which
+    the summary says."""
+    theta_v = None
+    for _ in range(st.settings.verify_rounds):
+        reqs = st.unverified()
+        if not reqs or runner.budget_left() <= 0:
+            break
+        log.info("verify: %d points at the final parameters", len(reqs))
+        theta_v = st.theta
+        runner.run(reqs, desc="verify at the final parameters")
+        st.refresh()
+    if theta_v is None:
+        return
+    moved = 0.0
+    for key in sorted(st.active):
+        if key[1] > 0:
+            p_opt = st.theta.params(key[0], key[1], key[2], 1, st.settings.bulk_for(key[0]))
+            p_v = theta_v.params(key[0], key[1], key[2], 1, st.settings.bulk_for(key[0]))
+            moved = max(moved, abs(st.predict(key, p_opt) - st.predict(key, p_v)))
+    st.theta, st.theta_fixed, st.verify_moved = theta_v, True, moved
+    if moved > st.settings.tol_sigma * st.sigma:
+        log.warning(
+            "verification: the refitted surrogate would still move a point by %.1f rpm "
+            "(tolerance %.1f): not converged; the result is the last verified parameters",
+            moved,
+            st.settings.tol_sigma * st.sigma,
+        )

@@ -119,6 +119,7 @@ class FineState(State):
     fine_points: set = field(default_factory=set)
 
     def refresh(self):
+        self.theta_fixed = False
         recs = self.records()
         self.S = Corrected(self.coarse, recs)
         ok = [r for r in recs if r.ok and r.params.mass > 0]

@@ -289,4 +289,15 @@ def _attrs(st: State, diff, recs, at_bound, chi, fits, wall_s, study) -> dict:
         "study_rms_difference": study.rms_difference if study else float("nan"),
         "study_max_abs_difference": study.max_abs_difference if study else float("nan"),
         "settings": json.dumps(st.settings.__dict__),
+        "verify_moved_rpm": float(getattr(st, "verify_moved", float("nan"))),
+        "n_unverified": _unverified(st, diff),
     }
+
+
+def _unverified(st, diff) -> int:
+    """Points with sand in the table whose run is not at the reported parameters."""
+    n = 0
+    for key in sorted(st.active):
+        if key[1] > 0 and st.best_record(key)[1] > 0.0:
+            n += 1
+    return n

@@ -283,6 +283,8 @@ class State:
     S: Surrogate | None = None
     sigma: float = 0.0
     rounds: int = 0
+    theta_fixed: bool = False  # verification: the reported answer is the last verified theta
+    verify_moved: float = float("nan")  # how far the surrogate's optimum would still move [1/min]
 
     def records(self):
         """All runs in a canonical order (by cache key), so the surrogate and the
@@ -291,6 +293,7 @@ class State:
         return [self.runner.records[k] for k in sorted(self.runner.records)]
 
     def refresh(self):
+        self.theta_fixed = False
         recs = self.records()
         fr = friction(recs, self.problem)
         self.S = Surrogate(recs, fr, self.settings.t_stall_guess) if recs else None

@@ -123,6 +123,23 @@ def summary(ds: xr.Dataset) -> str:
         f"{a['tolerance_rpm']:.1f} rpm; simulation wall time {a['simulation_wall_s']:.1f} s"
     )
     lines += fidelity_notes(ds)
+    moved = float(a.get("verify_moved_rpm", math.nan))
+    if math.isfinite(moved):
+        conv = (
+            "converged"
+            if moved <= float(a["tolerance_rpm"])
+            else "NOT converged: the answer is the last verified one"
+        )
+        n_off = int(a.get("n_unverified", 0))
+        done = (
+            "every point with sand was run at the reported parameters"
+            if n_off == 0
+            else f"{n_off} points with sand were not run at them (--max-runs)"
+        )
+        lines.append(
+            f"verified: {done}; refitted on the verification runs, the surrogate would "
+            f"still move a point by {moved:.1f} rpm ({conv})"
+        )
     bound = json.loads(a.get("at_search_bound", "[]"))
     if bound:
         lines.append("at the search bound (no standard error): " + ", ".join(bound))

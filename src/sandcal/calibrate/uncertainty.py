@@ -26,7 +26,10 @@ def parameter_errors(st: State):
     scaled by sqrt(max(1, reduced chi^2)) of each stage."""
     y, ybase, sig = st.weights()
     sets = st.settings
-    theta = solve(st.problem, st.S, y, ybase, sig, sets, st.theta, st.wet_open)
+    if getattr(st, "theta_fixed", False):  # verified: the answer the table was run at
+        theta = st.theta
+    else:
+        theta = solve(st.problem, st.S, y, ybase, sig, sets, st.theta, st.wet_open)
     names = [("t_stall", p) for p in st.problem.points] + [("period", p) for p in st.problem.points]
     names += [("ced", m) for m in st.problem.moistures]
     bulk_m = [m for m in st.problem.moistures if m in theta.bulk]
