@@ -382,10 +382,48 @@ class Runner:
         except BaseException:
             for fut in pending:
                 fut.cancel()
+            if own:  # the runs under way in the threads: stop their process groups too
+                kill_children()
             raise
         finally:
             if own:
                 pool.shutdown(wait=not pending, cancel_futures=True)
+
+
+def kill_children() -> int:
+    """SIGKILL the process group of every child process of this one (Linux,
+    through ``/proc``; elsewhere nothing): the LAMMPS runs of the worker
+    threads, each started in its own session, which a Ctrl-C of the calling
+    thread does not reach. An interrupted run is not cached, so the next call
+    runs it again. Returns how many groups were signalled."""
+    import signal
+
+    proc = Path("/proc")
+    if not proc.is_dir():
+        return 0
+    me, n = os.getpid(), 0
+    for entry in proc.iterdir():
+        if not entry.name.isdigit():
+            continue
+        try:
+            stat = (entry / "stat").read_text()
+            ppid = int(stat[stat.rindex(")") + 2 :].split()[1])
+        except (OSError, ValueError, IndexError):
+            continue
+        if ppid != me:
+            continue
+        pid = int(entry.name)
+        try:
+            if os.getpgid(pid) == pid:  # a group leader (mpirun): its whole group, lmp too
+                os.killpg(pid, signal.SIGKILL)
+            else:  # in our own group: only itself
+                os.kill(pid, signal.SIGKILL)
+            n += 1
+        except (ProcessLookupError, PermissionError):
+            pass
+    if n:
+        log.warning("stopped %d simulation process(es) still running in the background", n)
+    return n
 
 
 def _safe_call(sim, params: SimParams) -> SimResult:
