@@ -55,7 +55,12 @@ def test_calibrate_writes_outputs_and_reruns_from_cache(fake_fit, capsys):
     ds = xr.open_dataset(fake_fit / "calibration.nc")
     assert ds.attrs["product"] == "sandcal calibration"
     n_new = ds.attrs["n_simulations_new"]
-    assert 0 < n_new <= 40
+    # the search takes at most 40 runs; the two verification rounds (the default)
+    # add at most one run per point with sand each
+    n_verify = int(sum(str(s) == "verify final" for s in ds.sim_stage.values))
+    assert 0 < n_new - n_verify <= 40
+    assert n_verify <= 2 * 27
+    assert "verified: every point with sand was run at the reported parameters" in out
     assert len(list((fake_fit / "cache" / "runs").glob("*.json"))) == n_new
     csv = pd.read_csv(fake_fit / "model_vs_experiment.csv", comment="#")
     assert len(csv) == 36

@@ -54,9 +54,9 @@ def add_arguments(p):
     p.add_argument(
         "--max-runs",
         type=int,
-        default=80,
+        default=120,
         metavar="N",
-        help="most new simulations in this call (default 80)",
+        help="most new simulations in this call (default 120)",
     )
     p.add_argument(
         "--t-stall-guess",
@@ -88,11 +88,12 @@ def add_arguments(p):
     p.add_argument(
         "--verify-rounds",
         type=int,
-        default=0,
+        default=2,
         metavar="N",
         help="after the search, run every point with sand at the final parameters and solve "
-        "again, N times, so the model table is the model at its answer (default 0: the table "
-        "holds the closest runs, up to the tolerance away)",
+        "again, N times; the answer is then the last parameters every point was run at, so the "
+        "model table is the model at its answer (default 2; 0: the table holds the closest "
+        "runs, up to the tolerance away, as the surrogate judges)",
     )
     p.add_argument(
         "--coarse-preset",
