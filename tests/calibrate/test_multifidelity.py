@@ -258,3 +258,16 @@ def test_report_marks_the_surrogate_values(result):
     html = mve.render()
     assert html.count(" (s)</td>") == 27
     assert "corrected surrogate" in html
+
+
+def test_summary_names_the_groups_without_a_fine_run(coarse_state):
+    from sandcal.calibrate import summary
+
+    ds = multifidelity(coarse_state, FINE, settings=Settings(max_runs=4))
+    text = summary(ds)
+    assert "NOT CORRECTED" in text
+    # the 5 groups beyond the budget of 4, by name
+    line = next(x for x in text.splitlines() if x.startswith("NOT CORRECTED"))
+    assert line.count(" kg") == 5
+    full = summary(multifidelity(coarse_state, FINE, settings=Settings(max_runs=9)))
+    assert "NOT CORRECTED" not in full

@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 import math
 
+import numpy as np
 import xarray as xr
 
 
@@ -75,7 +76,24 @@ def fidelity_notes(ds: xr.Dataset) -> list[str]:
         f"{k.replace(':', ' %/')} kg x{math.exp(v):.2f}"
         for k, v in sorted(ratio.items(), key=lambda kv: tuple(map(float, kv[0].split(":"))))
     )
-    return [
+    groups = {
+        (float(mo), float(m))
+        for mo in ds["moisture"].values
+        for m in ds["mass"].values
+        if m > 0 and bool(np.isfinite(ds["experiment_rpm"].sel(moisture=mo, mass=m)).any())
+    }
+    have = {tuple(float(x) for x in k.split(":")) for k in ratio}
+    missing = sorted(groups - have)
+    lack = (
+        [
+            "NOT CORRECTED (no fine run; the coarse torque): "
+            + ", ".join(f"{mo:g} %/{m:g} kg" for mo, m in missing)
+            + " — the answer mixes the two models; run again with more --fine-runs"
+        ]
+        if missing
+        else []
+    )
+    return lack + [
         f"{a['fidelity']}; {n_sur} of {a['n_points']} model values are the corrected "
         f"surrogate's, not runs ({a.get('coarse_preset', '?')} calibration: "
         f"{a.get('coarse_n_simulations', '?')} runs)",
