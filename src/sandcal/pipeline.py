@@ -319,8 +319,6 @@ def calibrate(
             raise InputError(
                 "a multi-fidelity calibration (--coarse-preset) needs the DEM simulator", value=kind
             )
-        if coarse_preset == preset or {coarse_preset, preset} == {"report", "r3mm"}:
-            raise InputError("--coarse-preset must differ from --preset", value=coarse_preset)
         fine = replace(settings, max_runs=min(settings.max_runs, fine_runs))
         ds = _multifidelity(processed, sim, targets, fine, coarse_preset, labdata, common, inputs)
     else:
@@ -348,6 +346,7 @@ def _multifidelity(processed, sim, targets, fine, coarse, labdata, common, input
     from .calibrate.calibration import search
     from .calibrate.multifidelity import multifidelity
     from .calibrate.result import assemble
+    from .errors import InputError
     from .io.calibration import write_calibration
 
     c_sim, _k, _t, c_settings = _calibration_inputs(
@@ -358,6 +357,8 @@ def _multifidelity(processed, sim, targets, fine, coarse, labdata, common, input
         preset=coarse,
         **inputs,
     )
+    if c_sim.preset == sim.preset:  # the simulator resolves aliases ("report" is "r3mm")
+        raise InputError("--coarse-preset must differ from --preset", value=coarse)
     study = _study(labdata)
     log.info("multi-fidelity: the %s calibration first", coarse)
     st, wall = search(targets, c_sim, settings=c_settings, **common)
