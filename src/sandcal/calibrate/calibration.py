@@ -136,17 +136,19 @@ def verify(st: State, runner: Runner) -> None:
         st.refresh()
     if theta_v is None:
         return
+    sets = st.settings
     moved = 0.0
     for key in sorted(st.active):
         if key[1] > 0:
-            p_opt = st.theta.params(key[0], key[1], key[2], 1, st.settings.bulk_for(key[0]))
-            p_v = theta_v.params(key[0], key[1], key[2], 1, st.settings.bulk_for(key[0]))
+            p_opt = st.theta.params(*key, sets.seed, sets.bulk_for(key[0]))
+            p_v = theta_v.params(*key, sets.seed, sets.bulk_for(key[0]))
             moved = max(moved, abs(st.predict(key, p_opt) - st.predict(key, p_v)))
     st.theta, st.theta_fixed, st.verify_moved = theta_v, True, moved
-    if moved > st.settings.tol_sigma * st.sigma:
+    tol = sets.tol_sigma * st.sigma
+    if moved > tol:
         log.warning(
             "verification: the refitted surrogate would still move a point by %.1f rpm "
             "(tolerance %.1f): not converged; the result is the last verified parameters",
             moved,
-            st.settings.tol_sigma * st.sigma,
+            tol,
         )

@@ -35,14 +35,15 @@ import logging
 import math
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
 from ..seam import SimParams, SimResult
+from . import spec
 from .result import assemble
 from .runner import Record, RunCache, Runner
-from .search import State, dem_noise, solve
+from .search import State, dem_noise
 from .settings import Settings, omega
 from .surrogate import Surrogate
 
@@ -96,9 +97,7 @@ class Corrected(Surrogate):
 
     def __init__(self, coarse: Surrogate, fine_records: list[Record]):  # no fit of its own
         self.coarse = coarse
-        self.friction = coarse.friction
-        self.q = coarse.q
-        self.corr = coarse.corr
+        self.friction = coarse.friction  # c(point), used by rpm()
         self.n = coarse.n
         self.ratio = ratios(fine_records, coarse)
 
@@ -116,20 +115,13 @@ class FineState(State):
     coarse: Surrogate | None = None
     coarse_sigma: float = 0.0
     predict_missing: bool = True
-    fine_points: set = field(default_factory=set)
 
-    def refresh(self):
-        self.theta_fixed = False
-        recs = self.records()
-        self.S = Corrected(self.coarse, recs)
+    def fit(self, recs):
+        """The corrected coarse surrogate, and the larger of the fine runs' noise
+        and the coarse one (most model values come from the coarse surrogate's shape)."""
         ok = [r for r in recs if r.ok and r.params.mass > 0]
-        # most model values come from the coarse surrogate's shape: its noise is a floor
         fine = dem_noise(recs, self.settings) if ok else 0.0
-        self.sigma = max(fine, self.coarse_sigma)
-        y, ybase, sig = self.weights()
-        self.theta = solve(
-            self.problem, self.S, y, ybase, sig, self.settings, self.theta, self.wet_open
-        )
+        return Corrected(self.coarse, recs), max(fine, self.coarse_sigma)
 
     def needed(self, only_missing=False):
         """As :meth:`State.needed`, the points without a fine run first, then
@@ -187,7 +179,6 @@ def multifidelity(
     st.wet_open = set(coarse.wet_open)
     keys = correction_points(coarse.problem)
     st.active = set(keys)
-    st.fine_points = set(keys)
     st.theta = coarse.theta  # the first fine round runs at the coarse answer
     st.sigma = coarse.sigma
     t0 = time.perf_counter()
@@ -205,7 +196,7 @@ def multifidelity(
 def _attrs(coarse: State, st: FineState, ds) -> dict:
     pr = coarse.problem
     mod = ds["model_sim_key"].values
-    n_sur = int(np.sum(mod == "surrogate"))
+    n_sur = int(np.sum(mod == spec.SURROGATE_KEY))
     c_ident = coarse.runner.identity
     return {
         "fidelity": (

@@ -56,14 +56,14 @@ def _model_vs_experiment(st: State, moist, masses, pts) -> dict:
             out["mod_se"][i, j, k] = rec.result.rpm_se
             out["drift"][i, j, k] = d
             used[i, j, k] = rec.key
-        elif getattr(st, "predict_missing", False) and st.S is not None:
+        elif st.predict_missing and st.S is not None:
             # multi-fidelity: no fine run here, the corrected surrogate's value;
             # its error is one fine run's DEM noise (the correction's own)
             params = st.theta.params(*key, st.settings.seed, st.settings.bulk_for(t.moisture))
             out["mod"][i, j, k] = st.predict(key, params)
             out["mod_se"][i, j, k] = st.sigma if t.mass > 0 else 0.0
             out["drift"][i, j, k] = 0.0
-            used[i, j, k] = "surrogate"
+            used[i, j, k] = spec.SURROGATE_KEY
     diff = out["mod"] - out["exp"]
     return {
         "experiment_rpm": out["exp"],
@@ -289,15 +289,11 @@ def _attrs(st: State, diff, recs, at_bound, chi, fits, wall_s, study) -> dict:
         "study_rms_difference": study.rms_difference if study else float("nan"),
         "study_max_abs_difference": study.max_abs_difference if study else float("nan"),
         "settings": json.dumps(st.settings.__dict__),
-        "verify_moved_rpm": float(getattr(st, "verify_moved", float("nan"))),
-        "n_unverified": _unverified(st, diff),
+        "verify_moved_rpm": float(st.verify_moved),
+        "n_unverified": _unverified(st),
     }
 
 
-def _unverified(st, diff) -> int:
+def _unverified(st: State) -> int:
     """Points with sand in the table whose run is not at the reported parameters."""
-    n = 0
-    for key in sorted(st.active):
-        if key[1] > 0 and st.best_record(key)[1] > 0.0:
-            n += 1
-    return n
+    return sum(1 for key in st.active if key[1] > 0 and st.best_record(key)[1] > 0.0)

@@ -284,6 +284,7 @@ class State:
     sigma: float = 0.0
     rounds: int = 0
     theta_fixed: bool = False  # verification: the reported answer is the last verified theta
+    predict_missing: bool = False  # multi-fidelity: a point without a run takes the surrogate's
     verify_moved: float = float("nan")  # how far the surrogate's optimum would still move [1/min]
 
     def records(self):
@@ -294,14 +295,17 @@ class State:
 
     def refresh(self):
         self.theta_fixed = False
-        recs = self.records()
-        fr = friction(recs, self.problem)
-        self.S = Surrogate(recs, fr, self.settings.t_stall_guess) if recs else None
-        self.sigma = dem_noise(recs, self.settings)
+        self.S, self.sigma = self.fit(self.records())
         y, ybase, sig = self.weights()
         self.theta = solve(
             self.problem, self.S, y, ybase, sig, self.settings, self.theta, self.wet_open
         )
+
+    def fit(self, recs):
+        """The surrogate and the DEM noise from the runs *recs*."""
+        fr = friction(recs, self.problem)
+        S = Surrogate(recs, fr, self.settings.t_stall_guess) if recs else None
+        return S, dem_noise(recs, self.settings)
 
     def weights(self):
         y = {

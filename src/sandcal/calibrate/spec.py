@@ -13,6 +13,9 @@ from .uncertainty import MAPPED, coef_units
 
 POINT = "point"
 SIM = "sim"
+#: ``model_sim_key`` of a model value that is the corrected surrogate's, not a run
+#: (a multi-fidelity calibration, :mod:`sandcal.calibrate.multifidelity`)
+SURROGATE_KEY = "surrogate"
 COEF = "coef"
 PT = (POINT,)
 MO = (MOISTURE,)

@@ -26,7 +26,7 @@ def parameter_errors(st: State):
     scaled by sqrt(max(1, reduced chi^2)) of each stage."""
     y, ybase, sig = st.weights()
     sets = st.settings
-    if getattr(st, "theta_fixed", False):  # verified: the answer the table was run at
+    if st.theta_fixed:  # verified: the answer the table was run at
         theta = st.theta
     else:
         theta = solve(st.problem, st.S, y, ybase, sig, sets, st.theta, st.wet_open)

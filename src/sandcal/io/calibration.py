@@ -55,8 +55,10 @@ def _source(sel) -> str:
     corrected surrogate) or ``""`` (no model value)."""
     if "model_sim_key" not in sel:
         return ""
+    from ..calibrate.spec import SURROGATE_KEY
+
     key = str(sel["model_sim_key"].values)
-    return "surrogate" if key == "surrogate" else ("run" if key else "")
+    return "surrogate" if key == SURROGATE_KEY else ("run" if key else "")
 
 
 def model_vs_experiment_table(ds: xr.Dataset):

@@ -285,8 +285,10 @@ def _add_model_vs_experiment(mve: Section, cal) -> None:
 def _model_cell(s, k):
     """The model rpm at mass *k*; marked "(s)" where a multi-fidelity
     calibration took it from the corrected surrogate instead of a run."""
+    from ...calibrate.spec import SURROGATE_KEY
+
     v = r1(num(s, "model_rpm", mass=k))
-    if "model_sim_key" in s and str(s["model_sim_key"].sel(mass=k).values) == "surrogate":
+    if "model_sim_key" in s and str(s["model_sim_key"].sel(mass=k).values) == SURROGATE_KEY:
         return Cell(f"{fmt(v)} (s)")
     return v
 
