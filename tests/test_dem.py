@@ -54,17 +54,24 @@ def test_no_sand_spin_up_follows_the_analytic_solution(tmp_path, beds):
     assert net[i] == pytest.approx(sim.inertia * w_inf / tau * math.exp(-t[i] / tau), rel=0.01)
 
 
-def _two_spheres(tmp_path, ced: float, gap: float) -> float:
-    """x force on sphere 2 of two sand spheres whose surfaces are *gap* apart (<0: overlap)."""
+def _two_spheres(tmp_path, ced: float, gap: float, cohesive: bool | None = None) -> float:
+    """x force on sphere 2 of two sand spheres whose surfaces are *gap* apart (<0: overlap).
+
+    ``cohesive=None``: the contact deck a run at *ced* gets (plain granular at
+    CED = 0); True forces the SJKR2 table in."""
     cfg = cf.resolve("smoke")
     r = cfg["sand"]["radius"]
     tmp_path.mkdir(parents=True, exist_ok=True)
     sim = Simulator("smoke", workdir=tmp_path)
     values = sim._common_values(ced, 1e-5)
-    blocks = deck.pair_blocks("cohesion.table", 2 * r)
-    (tmp_path / "contact.in").write_text(deck.render("contact.in", **blocks))
-    # the table is for CED = 1: the deck's CED variable is the live one
-    (tmp_path / "cohesion.table").write_text(deck.cohesion_table(1.0, r, r))
+    if cohesive is None:
+        sim._write_contact(tmp_path, ced)
+    else:
+        blocks = deck.pair_blocks("cohesion.table", 2 * r, cohesive=cohesive)
+        blocks["neighbor"] = deck.neighbor_block("multi")
+        (tmp_path / "contact.in").write_text(deck.render("contact.in", **blocks))
+        # the table is for CED = 1: the deck's CED variable is the live one
+        (tmp_path / "cohesion.table").write_text(deck.cohesion_table(1.0, r, r))
     text = f"""{deck.header(values)}
 units si
 atom_style sphere
@@ -106,6 +113,13 @@ def test_two_spheres_hertz_and_sjkr2_cohesion(tmp_path):
     assert f0 - f1 == pytest.approx(coh, rel=1e-5)
     # apart: no force at all
     assert _two_spheres(tmp_path / "c", ced, 1e-4) == 0.0
+    # a dry deck is plain granular (no table): the same force to the last bit
+    # as the table scaled by CED = 0
+    dry = (tmp_path / "a" / "contact.in").read_text().splitlines()
+    assert "pair_style      granular" in dry
+    assert not any("table" in line for line in dry if not line.startswith("#"))
+    assert not (tmp_path / "a" / "cohesion.table").exists()
+    assert _two_spheres(tmp_path / "d", 0.0, -delta, cohesive=True) == f0
 
 
 @pytest.mark.slow
@@ -234,6 +248,70 @@ def test_saved_deck_reruns_by_hand_to_the_same_series(tmp_path, beds):
     _, theirs = read_ave_time(by_hand / "series.dat")
     assert names[:3] == ["TimeStep", "rpm", "T_motor"] and names[-1] == "stage"
     np.testing.assert_array_equal(ours, theirs)
+
+
+def _rerun_by_hand(run: Path, folder: Path, contact: str, n_max: int | None = None) -> Path:
+    """Run *run*'s deck again in *folder* with another ``contact.in``."""
+    import subprocess
+
+    folder.mkdir()
+    (folder / "stage.in").write_text((run / "stage.in").read_text())
+    text = (run / "run.in").read_text()
+    if n_max is not None:
+        text = re.sub(
+            r"^variable\s+n_max\s+equal\s+\S+", f"variable n_max equal {n_max}", text, flags=re.M
+        )
+    (folder / "run.in").write_text(text)
+    (folder / "contact.in").write_text(contact)
+    r = cf.resolve("smoke")["sand"]["radius"]
+    (folder / "cohesion.table").write_text(deck.cohesion_table(1.0, r, r))
+    subprocess.run(
+        engine.command("run.in", 1),
+        cwd=folder,
+        env=engine.lammps_env(),
+        check=True,
+        capture_output=True,
+        timeout=120,
+    )
+    return folder
+
+
+def _contact(cohesive: bool, neighbor: str) -> str:
+    r = cf.resolve("smoke")["sand"]["radius"]
+    blocks = deck.pair_blocks("cohesion.table", 2 * r, cohesive=cohesive)
+    blocks["neighbor"] = deck.neighbor_block(neighbor)
+    return deck.render("contact.in", **blocks)
+
+
+def test_dry_run_without_the_cohesion_table_is_the_same_run_to_the_bit(tmp_path, beds):
+    from sandcal.io.lammps import read_ave_time
+
+    # 10 kg of smoke spheres: the paddle digs in, so contacts and their history matter
+    res = smoke(tmp_path, beds)(SimParams(mass=10.0, ced=0.0, period=0.2, t_stall=3.0))
+    assert res.ok, res.reason
+    run = Path(res.workdir)
+    lines = (run / "contact.in").read_text().splitlines()
+    assert "pair_style      granular" in lines
+    hybrid = _rerun_by_hand(run, tmp_path / "hybrid", _contact(True, "multi"))
+    names, ours = read_ave_time(run / "series.dat")
+    _, theirs = read_ave_time(hybrid / "series.dat")
+    assert len(ours) > 100 and np.ptp(ours[:, names.index("T_sand")]) > 0
+    np.testing.assert_array_equal(ours, theirs)
+
+
+def test_multi_and_bin_neighbour_lists_hold_the_same_pairs(tmp_path, beds):
+    # the same bed, the same first step: the lists differ in order only
+    res = smoke(tmp_path, beds)(SimParams(mass=10.0, ced=5000.0, period=0.2, t_stall=3.0))
+    assert res.ok, res.reason
+    run = Path(res.workdir)
+    counts = {}
+    for style in ("multi", "bin"):
+        out = _rerun_by_hand(run, tmp_path / style, _contact(True, style), n_max=1)
+        log = (out / "log.lammps").read_text()
+        counts[style] = int(re.findall(r"^Total # of neighbors = (\d+)", log, re.M)[-1])
+        info = re.findall(r"pair build: (\S+)", log)
+        assert any(f"/{style}/" in b for b in info), info
+    assert counts["multi"] == counts["bin"] > 0
 
 
 def _dump_frames(folder: Path) -> dict[int, np.ndarray]:

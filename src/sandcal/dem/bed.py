@@ -117,7 +117,7 @@ class Beds:
             "restart_out": "bed.restart.tmp",
         }
         write_text_atomic(folder / "impeller.in", deck.impeller_include(self.spheres))
-        self._write_contact(folder)
+        self._write_contact(folder, values["CED"])
         write_text_atomic(folder / "fill.in", deck.render("fill.in", header=deck.header(values)))
         n_atoms = n_sand + len(self.spheres)
         log.info(

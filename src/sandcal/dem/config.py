@@ -131,6 +131,10 @@ def _validate(cfg: dict) -> None:
         raise InputError("'sand.restitution' must be in (0, 1]", value=cfg["sand"]["restitution"])
     if cfg["impeller"]["width"] >= cfg["drum"]["diameter"]:
         raise InputError("the paddle is wider than the drum", value=cfg["impeller"]["width"])
+    if cfg["numerics"]["neighbor"] not in ("multi", "bin"):
+        raise InputError(
+            '\'numerics.neighbor\' must be "multi" or "bin"', value=cfg["numerics"]["neighbor"]
+        )
     if cfg["steady"]["window"] < 2:
         raise InputError("'steady.window' must be at least 2", value=cfg["steady"]["window"])
 

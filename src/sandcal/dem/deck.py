@@ -140,14 +140,28 @@ def render(name: str, **blocks: str) -> str:
     return DeckTemplate(template_text(name)).substitute(blocks)
 
 
-def pair_blocks(table_file: str, cutoff: float) -> dict[str, str]:
+def pair_blocks(table_file: str, cutoff: float, cohesive: bool = True) -> dict[str, str]:
     """``@pair_style`` and ``@pair_cohesion`` lines: granular plus the SJKR2 overlay.
 
     The cohesion table is written for CED = 1 J/m^3 (SJKR2 is linear in CED)
     and scaled by the deck's variable ``CED_sjkr = CED * ced_scale`` through
     ``pair_style hybrid/scaled``, so the ``CED`` variable in the deck is the
     live one: edit it and rerun, and the cohesion changes.
+
+    ``cohesive=False`` (a run or fill at CED = 0) gives plain ``pair_style
+    granular`` without the table: the same forces to the last bit (the table
+    adds exact zeros), without the cost of the table pair style and its own
+    neighbour list (a third of the run time, ``benchmarks/bench_deck.py``).
     """
+    if not cohesive:
+        return {
+            "pair_style": (
+                "# CED = 0: no cohesion, plain granular (no SJKR2 table, docs/model.md)\n"
+                "pair_style      granular"
+            ),
+            "pair_cohesion": "",
+            "gran": "",
+        }
     return {
         "pair_style": (
             "variable        CED_sjkr equal v_CED*v_ced_scale  # SJKR2 CED at this sphere size\n"
@@ -156,6 +170,31 @@ def pair_blocks(table_file: str, cutoff: float) -> dict[str, str]:
         "pair_cohesion": f"pair_coeff      1 1 table {table_file} SJKR2 {_fmt(cutoff)}",
         "gran": "granular ",
     }
+
+
+NEIGHBOR_STYLES = ("multi", "bin")
+
+
+def neighbor_block(style: str) -> str:
+    """``neighbor`` and ``neigh_modify`` lines.
+
+    ``multi`` bins the sand (type 1) and the impeller (type 2) as two
+    collections, each with its own cutoff: the shaft's 10 mm spheres set the
+    cutoff of one list in ``bin`` style, so with 3 mm sand every build there
+    tested some 25 times too many pairs (``benchmarks/bench_deck.py``). The
+    pairs found are the same; only their order in the list differs.
+    """
+    if style not in NEIGHBOR_STYLES:
+        raise ValueError(f"numerics.neighbor must be one of {NEIGHBOR_STYLES}, not {style!r}")
+    if style == "bin":
+        return (
+            "neighbor        ${skin} bin\n"
+            "neigh_modify    delay 0 every 1 check yes exclude type 2 2"
+        )
+    return (
+        "neighbor        ${skin} multi\n"
+        "neigh_modify    delay 0 every 1 check yes exclude type 2 2 collection/type 2 1 2"
+    )
 
 
 def cohesion_table(ced: float, r_i: float, r_j: float, n: int = 2000, inner: float = 0.5) -> str:

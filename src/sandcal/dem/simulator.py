@@ -178,11 +178,14 @@ class Simulator(Beds):
             "dt": dt,
         }
 
-    def _write_contact(self, folder: Path) -> None:
+    def _write_contact(self, folder: Path, ced: float) -> None:
+        """``contact.in`` (and ``cohesion.table`` where the sand is cohesive)."""
         r = self.cfg["sand"]["radius"]
-        blocks = deck.pair_blocks("cohesion.table", 2 * r)
+        blocks = deck.pair_blocks("cohesion.table", 2 * r, cohesive=ced > 0)
+        blocks["neighbor"] = deck.neighbor_block(self.cfg["numerics"]["neighbor"])
         write_text_atomic(folder / "contact.in", deck.render("contact.in", **blocks))
-        write_text_atomic(folder / "cohesion.table", deck.cohesion_table(1.0, r, r))
+        if ced > 0:
+            write_text_atomic(folder / "cohesion.table", deck.cohesion_table(1.0, r, r))
 
     # --- one run ---------------------------------------------------------------
     def run_values(self, params: SimParams) -> dict:
@@ -291,7 +294,7 @@ class Simulator(Beds):
             stages=deck.stages_block(plan),
             **images,
         )
-        self._write_contact(rundir)
+        self._write_contact(rundir, values["CED"])
         write_text_atomic(rundir / "stage.in", deck.template_text("stage.in"))
         write_text_atomic(rundir / "run.in", text)
 
