@@ -2,7 +2,10 @@
 
     .venv/bin/python benchmarks/bench_numerics.py                     # fast, 3 points, 3 seeds
     .venv/bin/python benchmarks/bench_numerics.py --variants neighbor=bin,neighbor=multi \\
-        --seeds 1,2,3,4,5 --workers 2 --out benchmarks/numerics_fast.json
+        --seeds 1,2,3,4,5 --workers 2 --out numerics_fast.json
+
+The default compares the decks before this work (``stable_contacts=false+
+neighbor=bin``: newton on, atoms sorted, one cutoff) with today's.
 
 A variant is a list of ``numerics`` settings joined with ``+``
 (``neighbor=multi+dt_fraction=0.2``); the first variant is today's path.
@@ -51,7 +54,10 @@ def variant_config(text: str) -> dict:
     num: dict = {}
     for part in text.split("+"):
         k, v = part.split("=")
-        num[k] = v if k == "neighbor" else float(v)
+        if v in ("true", "false"):
+            num[k] = v == "true"
+        else:
+            num[k] = v if k == "neighbor" else float(v)
     return {"numerics": num}
 
 

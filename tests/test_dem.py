@@ -310,8 +310,26 @@ def test_multi_and_bin_neighbour_lists_hold_the_same_pairs(tmp_path, beds):
         log = (out / "log.lammps").read_text()
         counts[style] = int(re.findall(r"^Total # of neighbors = (\d+)", log, re.M)[-1])
         info = re.findall(r"pair build: (\S+)", log)
-        assert any(f"/{style}/" in b for b in info), info
+        assert any(f"/{style}/" in b and b.endswith("/newtoff") for b in info), info
     assert counts["multi"] == counts["bin"] > 0
+
+
+def test_with_stable_contacts_the_neighbour_style_does_not_change_the_run(tmp_path, beds):
+    from sandcal.io.lammps import read_ave_time
+
+    # a contact keeps its owner (newton off, no sorting), so no contact history
+    # is ever handed over and the list style changes nothing, to the bit; with
+    # newton on the rolling springs flip at each hand-over (docs/model.md)
+    res = smoke(tmp_path, beds)(SimParams(mass=10.0, ced=5000.0, period=0.2, t_stall=3.0))
+    assert res.ok, res.reason
+    run = Path(res.workdir)
+    head = (run / "run.in").read_text()
+    assert "newton          off" in head and "sort 0 0.0" in head
+    binned = _rerun_by_hand(run, tmp_path / "bin", _contact(True, "bin"))
+    names, ours = read_ave_time(run / "series.dat")
+    _, theirs = read_ave_time(binned / "series.dat")
+    assert len(ours) > 100 and np.ptp(ours[:, names.index("T_sand")]) > 0
+    np.testing.assert_array_equal(ours, theirs)
 
 
 def _dump_frames(folder: Path) -> dict[int, np.ndarray]:

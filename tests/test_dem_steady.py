@@ -172,6 +172,8 @@ def test_bad_config_is_an_input_error():
         resolve("huge")
     with pytest.raises(InputError, match="must be positive"):
         resolve("fast", {"sand": {"radius": -1.0}})
+    with pytest.raises(InputError, match="'numerics.neighbor' must be"):
+        resolve("fast", {"numerics": {"neighbor": "nsq"}})
 
 
 def test_config_file(tmp_path):

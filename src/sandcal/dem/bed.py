@@ -118,7 +118,14 @@ class Beds:
         }
         write_text_atomic(folder / "impeller.in", deck.impeller_include(self.spheres))
         self._write_contact(folder, values["CED"])
-        write_text_atomic(folder / "fill.in", deck.render("fill.in", header=deck.header(values)))
+        write_text_atomic(
+            folder / "fill.in",
+            deck.render(
+                "fill.in",
+                header=deck.header(values),
+                atoms=deck.atoms_block(bool(self.cfg["numerics"]["stable_contacts"])),
+            ),
+        )
         n_atoms = n_sand + len(self.spheres)
         log.info(
             "filling bed: %d sand spheres (%.3f kg), dt %.3g s, estimated %.0f s",

@@ -172,6 +172,28 @@ def pair_blocks(table_file: str, cutoff: float, cohesive: bool = True) -> dict[s
     }
 
 
+def atoms_block(stable_contacts: bool) -> str:
+    """``atom_modify`` (and ``newton``) lines of the fill and run decks.
+
+    ``stable_contacts``: each contact keeps one owner for its whole life
+    (``newton off`` and no atom sorting: on one MPI rank the pair belongs to
+    the sphere of the lower index). With ``newton on`` a pair's owner changes
+    whenever a neighbour-list build finds it from the other sphere (the
+    spheres change bins, or the atoms are sorted), and LAMMPS then hands the
+    contact's history over with the sign of every component flipped. That is
+    right for the tangential spring, but not for the SDS rolling spring: the
+    rolling velocity R (w_i - w_j) x n is the same seen from either sphere, so
+    at each hand-over the rolling resistance torque is reversed. How often that
+    happens depends on the bins, so the steady rpm depended on the neighbour
+    style. With stable contacts the run is the same to the bit in ``bin`` and
+    ``multi`` style (tests/test_dem.py), at no cost on one rank
+    (``benchmarks/bench_deck_state.py``).
+    """
+    if not stable_contacts:
+        return "atom_modify     map array"
+    return "atom_modify     map array sort 0 0.0   # a contact keeps its owner\nnewton          off"
+
+
 NEIGHBOR_STYLES = ("multi", "bin")
 
 

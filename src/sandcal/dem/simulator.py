@@ -289,6 +289,7 @@ class Simulator(Beds):
         text = deck.render(
             "run.in",
             header=head,
+            atoms=deck.atoms_block(bool(c["numerics"]["stable_contacts"])),
             dumps=dumps,
             freeze=freeze,
             stages=deck.stages_block(plan),
@@ -302,7 +303,7 @@ class Simulator(Beds):
         c = self.cfg
         first = stages[0].params
         _, frac = cf.timestep(c, first.dt_scale)
-        if frac > c["numerics"]["dt_warn_fraction"]:
+        if frac > c["numerics"]["dt_warn_fraction"] * (1 + 1e-9):  # not at the limit itself
             log.warning(
                 "time step is %.0f %% of the Rayleigh time (above %.0f %%): expect a blow-up",
                 100 * frac,

@@ -1,0 +1,120 @@
+"""Deck variants timed from a finished run's end state (a bed in steady flow).
+
+    .venv/bin/python benchmarks/bench_deck_state.py RUNDIR --steps 1000
+    .venv/bin/python benchmarks/bench_deck_state.py RUNDIR --variants bin+table,multi+table,multi
+
+RUNDIR is a finished sandcal run folder (``run.in``, ``stage.in`` and
+``end.restart``), for example one under ``processed/cache/dem/runs/``. Each
+variant reruns its deck from ``end.restart`` for ``--steps`` steps on one MPI
+rank, so the paddle is already turning in stirred sand, as in the steady part
+of a run (a run from rest spends its first steps digging in, with fewer
+neighbour-list builds). The variants, joined with ``+``:
+
+- ``bin`` / ``multi``: the neighbour style (``numerics.neighbor``);
+- ``table``: the SJKR2 cohesion table in (``pair_style hybrid/scaled``), as
+  every deck had it before the dry decks lost it; without ``table``: plain
+  ``pair_style granular`` (a dry deck);
+- ``dt2``: twice the run's time step (half the steps, so the same simulated
+  time);
+- ``skin=F``: the neighbour skin as a fraction of the sand radius.
+
+The script prints LAMMPS' loop time, the Pair / Neigh / Modify shares and the
+neighbour-list builds, and the wall time per simulated second against the
+first variant. Run it on an otherwise idle machine; the numbers of
+``docs/model.md`` ("A lighter bed and the deck's tuning") come from it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import re
+import shutil
+import subprocess
+import tempfile
+from pathlib import Path
+
+from sandcal.dem import config as cf
+from sandcal.dem import deck, engine
+
+
+def timing(log: str) -> dict:
+    loop = re.findall(
+        r"^Loop time of (\S+) on \d+ procs for (\d+) steps with (\d+) atoms", log, re.M
+    )
+    t, steps, atoms = loop[-1]
+    out = dict(loop_s=float(t), steps=int(steps), atoms=int(atoms))
+    for sec in ("Pair", "Neigh", "Modify"):
+        m = re.findall(rf"^{sec}\s*\|.*\|\s*(\S+)\s*$", log, re.M)
+        out[sec.lower()] = float(m[-1]) if m else float("nan")
+    m = re.findall(r"^Neighbor list builds = (\d+)", log, re.M)
+    out["builds"] = int(m[-1]) if m else -1
+    return out
+
+
+def prepare(run: Path, folder: Path, variant: str, steps: int, radius: float) -> None:
+    parts = variant.split("+")
+    skin = next((float(p.split("=")[1]) for p in parts if p.startswith("skin=")), None)
+    folder.mkdir(parents=True)
+    blocks = deck.pair_blocks("cohesion.table", 2 * radius, cohesive="table" in parts)
+    blocks["neighbor"] = deck.neighbor_block("bin" if "bin" in parts else "multi")
+    (folder / "contact.in").write_text(deck.render("contact.in", **blocks))
+    (folder / "cohesion.table").write_text(deck.cohesion_table(1.0, radius, radius))
+    stage = (run / "stage.in").read_text()
+    (folder / "stage.in").write_text(re.sub(r"^write_restart.*$", "", stage, flags=re.M))
+    text = (run / "run.in").read_text()
+    dt = float(re.search(r"^variable\s+dt\s+equal\s+(\S+)", text, re.M).group(1))
+    sub = {
+        "bed_file": f"variable        bed_file     string {run / 'end.restart'}",
+        "n_max": f"variable        n_max     equal {steps // 2 if 'dt2' in parts else steps}",
+    }
+    if "dt2" in parts:
+        sub["dt"] = f"variable        dt           equal {2 * dt:.10g}"
+    if skin is not None:
+        sub["skin"] = f"variable        skin         equal {skin * radius:.10g}"
+    for name, line in sub.items():
+        text = re.sub(rf"^variable\s+{name}\s.*$", line, text, flags=re.M)
+    text = re.sub(r"^write_dump.*$", "", text, flags=re.M)
+    (folder / "run.in").write_text(text)
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("run", type=Path)
+    ap.add_argument("--steps", type=int, default=1000)
+    ap.add_argument("--variants", default="bin+table,multi+table,multi,multi+dt2")
+    ap.add_argument("--preset", default="r3mm", help="the run's preset (for the sand radius)")
+    args = ap.parse_args()
+    run = args.run.resolve()
+    radius = cf.resolve(args.preset)["sand"]["radius"]
+    work = Path(tempfile.mkdtemp(prefix="bench_deck_state_"))
+    rows = {}
+    for v in args.variants.split(","):
+        folder = work / v.replace("+", "_").replace("=", "")
+        prepare(run, folder, v, args.steps, radius)
+        subprocess.run(
+            engine.command("run.in", 1),
+            cwd=folder,
+            env=engine.lammps_env(),
+            check=True,
+            capture_output=True,
+        )
+        t = timing((folder / "log.lammps").read_text())
+        dt_factor = 2.0 if "dt2" in v.split("+") else 1.0
+        t["per_step_equiv"] = t["loop_s"] / (t["steps"] * dt_factor)
+        rows[v] = t
+        print(f"{v:18s} loop {t['loop_s']:7.1f} s for {t['steps']} steps", flush=True)
+    base = next(iter(rows.values()))["per_step_equiv"]
+    atoms = next(iter(rows.values()))["atoms"]
+    print(f"\n{run.name}: {atoms} atoms, {args.steps} steps of the run's time step, 1 MPI rank")
+    print("variant            loop [s]  Pair%  Neigh%  Modify%  builds  speed-up (same sim. time)")
+    for v, t in rows.items():
+        print(
+            f"{v:18s} {t['loop_s']:8.1f}  {t['pair']:5.1f}  {t['neigh']:6.1f}  {t['modify']:7.1f}  "
+            f"{t['builds']:6d}  {base / t['per_step_equiv']:5.2f}"
+        )
+    shutil.rmtree(work, ignore_errors=True)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
