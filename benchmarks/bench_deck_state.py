@@ -14,6 +14,9 @@ neighbour-list builds). The variants, joined with ``+``:
 - ``table``: the SJKR2 cohesion table in (``pair_style hybrid/scaled``), as
   every deck had it before the dry decks lost it; without ``table``: plain
   ``pair_style granular`` (a dry deck);
+- ``stable``: stable contacts (``newton off``, no atom sorting,
+  ``numerics.stable_contacts``); without it ``newton on`` and sorting, as
+  before;
 - ``dt2``: twice the run's time step (half the steps, so the same simulated
   time);
 - ``skin=F``: the neighbour skin as a fraction of the sand radius.
@@ -74,6 +77,8 @@ def prepare(run: Path, folder: Path, variant: str, steps: int, radius: float) ->
     for name, line in sub.items():
         text = re.sub(rf"^variable\s+{name}\s.*$", line, text, flags=re.M)
     text = re.sub(r"^write_dump.*$", "", text, flags=re.M)
+    atoms = deck.atoms_block("stable" in parts)
+    text = re.sub(r"^atom_modify.*$(\nnewton\s+off)?", lambda _: atoms, text, count=1, flags=re.M)
     (folder / "run.in").write_text(text)
 
 
@@ -81,7 +86,10 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("run", type=Path)
     ap.add_argument("--steps", type=int, default=1000)
-    ap.add_argument("--variants", default="bin+table,multi+table,multi,multi+dt2")
+    ap.add_argument(
+        "--variants",
+        default="bin+table,multi+table,multi+table+stable,bin,multi,multi+stable,multi+stable+dt2",
+    )
     ap.add_argument("--preset", default="r3mm", help="the run's preset (for the sand radius)")
     args = ap.parse_args()
     run = args.run.resolve()

@@ -36,6 +36,26 @@ def test_atomic_netcdf_roundtrip(tmp_path):
         xr.testing.assert_identical(back.load(), ds)
 
 
+def test_netcdf_writes_from_many_threads_at_once_all_succeed(tmp_path):
+    # two DEM runs of a calibration (threads) that finish together write their
+    # series at the same moment; HDF5 is not thread-safe without the lock
+    from concurrent.futures import ThreadPoolExecutor
+
+    ds = xr.Dataset({"rpm": (("time",), np.arange(20000.0))}, coords={"time": np.arange(20000)})
+    barrier = __import__("threading").Barrier(8)
+
+    def write(k):
+        barrier.wait()
+        return write_netcdf_atomic(ds.assign_attrs(k=k), tmp_path / f"run{k}" / "series.nc")
+
+    with ThreadPoolExecutor(8) as ex:
+        paths = list(ex.map(write, range(8)))
+    for k, path in enumerate(paths):
+        with xr.open_dataset(path) as back:
+            assert back.attrs["k"] == k
+            np.testing.assert_array_equal(back["rpm"].values, ds["rpm"].values)
+
+
 def test_schema_check_reports_missing_and_wrong_dims():
     ds = xr.Dataset({"rpm": (("moisture", "mass"), np.zeros((1, 1)))})
     with pytest.raises(InputError, match="rpm.*dims"):

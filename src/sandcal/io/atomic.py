@@ -10,6 +10,7 @@ from __future__ import annotations
 import contextlib
 import os
 import tempfile
+import threading
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -43,8 +44,14 @@ def write_text_atomic(dest: str | os.PathLike, text: str) -> Path:
     return Path(dest)
 
 
+# The HDF5 library under netCDF4 is not thread-safe: two threads that write
+# netCDF files at the same moment (two DEM runs of a calibration finishing
+# together, --workers 2) failed with "NetCDF: HDF error". One lock for all writes.
+NETCDF_LOCK = threading.Lock()
+
+
 def write_netcdf_atomic(ds, dest: str | os.PathLike) -> Path:
-    """Write an :class:`xarray.Dataset` to netCDF4 at *dest* atomically."""
-    with atomic_path(dest, suffix=".nc.tmp") as tmp:
+    """Write an :class:`xarray.Dataset` to netCDF4 at *dest* atomically (thread-safe)."""
+    with atomic_path(dest, suffix=".nc.tmp") as tmp, NETCDF_LOCK:
         ds.to_netcdf(tmp, engine="netcdf4", format="NETCDF4")
     return Path(dest)
