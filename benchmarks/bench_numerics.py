@@ -71,7 +71,8 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--preset", default="fast")
     ap.add_argument(
-        "--variants", default="neighbor=bin,neighbor=multi,neighbor=multi+dt_fraction=0.2"
+        "--variants",
+        default="stable_contacts=false+neighbor=bin,stable_contacts=true+neighbor=multi",
     )
     ap.add_argument("--points", default=",".join(POINTS))
     ap.add_argument("--seeds", default="1,2,3")
