@@ -32,7 +32,6 @@ from __future__ import annotations
 import argparse
 import re
 import shutil
-import subprocess
 import tempfile
 from pathlib import Path
 
@@ -99,13 +98,9 @@ def main() -> int:
     for v in args.variants.split(","):
         folder = work / v.replace("+", "_").replace("=", "")
         prepare(run, folder, v, args.steps, radius)
-        subprocess.run(
-            engine.command("run.in", 1),
-            cwd=folder,
-            env=engine.lammps_env(),
-            check=True,
-            capture_output=True,
-        )
+        done = engine.run_lammps("run.in", folder, timeout_s=7200)
+        if done.returncode != 0:
+            raise SystemExit(f"{v}: LAMMPS failed in {folder}:\n" + "\n".join(done.tail))
         t = timing((folder / "log.lammps").read_text())
         dt_factor = 2.0 if "dt2" in v.split("+") else 1.0
         t["per_step_equiv"] = t["loop_s"] / (t["steps"] * dt_factor)

@@ -252,8 +252,6 @@ def test_saved_deck_reruns_by_hand_to_the_same_series(tmp_path, beds):
 
 def _rerun_by_hand(run: Path, folder: Path, contact: str, n_max: int | None = None) -> Path:
     """Run *run*'s deck again in *folder* with another ``contact.in``."""
-    import subprocess
-
     folder.mkdir()
     (folder / "stage.in").write_text((run / "stage.in").read_text())
     text = (run / "run.in").read_text()
@@ -265,14 +263,8 @@ def _rerun_by_hand(run: Path, folder: Path, contact: str, n_max: int | None = No
     (folder / "contact.in").write_text(contact)
     r = cf.resolve("smoke")["sand"]["radius"]
     (folder / "cohesion.table").write_text(deck.cohesion_table(1.0, r, r))
-    subprocess.run(
-        engine.command("run.in", 1),
-        cwd=folder,
-        env=engine.lammps_env(),
-        check=True,
-        capture_output=True,
-        timeout=120,
-    )
+    done = engine.run_lammps("run.in", folder, timeout_s=120)
+    assert done.returncode == 0, "\n".join(done.tail)
     return folder
 
 

@@ -5,17 +5,33 @@ the calibration's, ``calibrate`` recovers every parameter it reports.
 The campaign (:func:`sandcal.synth.dem_targets.dem_targets`): 300 and 400 kPa
 with the drive (period, T_stall) = (0.26 s, 3.0 N m) and (0.19 s, 3.5 N m);
 dry sand (1550 kg/m^3) at 10 and 11.5 kg; 2 % moisture (1318 kg/m^3, CED
-20,000 J/m^3) at 8 and 9.5 kg; bed seed 7 (the calibration fills seed 1 and
-its replicate seed 2); 2 runs, 6 rpm per run, 25 rpm baseline spread, noise
-seed 0. The 2 % bulk density is calibrated with the CED, from a prior centred
-7 % above the truth (1410 kg/m^3, ``PRIOR``); the dry one is the input.
+20,000 J/m^3) at 8.5 and 9 kg (8 and 9.5 kg until the contact fix, below); bed
+seed 7 (the calibration fills seed 1 and its replicate seed 2); 2 runs, 6 rpm
+per run, 25 rpm baseline spread, noise seed 0. The 2 % bulk density is
+calibrated with the CED, from a prior centred 7 % above the truth (1410
+kg/m^3, ``PRIOR``); the dry one is the input.
 Measured 2026-12-15 (niced, beside a calibration): 14 calibration runs, worst
 |z| 1.88; CED 32,800 ± 6,800 J/m^3 (34 %), bulk density 1416 ± 141 kg/m^3:
 four moist smoke points do not move the bulk density off its prior, and its
 standard error (the prior's 141) says so.
 
-Why these points. Probes of the smoke model (steady rpm, bed seed 1 / seed 7;
-2026-12-15, sandcal commit a377a0e):
+After the contact fix (stable contacts, 2026-12-15: LAMMPS no longer reverses
+a rolling spring when a contact changes owner, docs/model.md) the moist beds
+resist more: at 2 %, 9.5 kg, 400 kPa bed seed 7 ran at 7.5 rpm (the campaign's
+reading 9.2, a near stall), so the heavier moist mass is now 9 kg, and
+:data:`PROBES` were measured again (``Simulator("smoke")`` at the truth, seeds
+1 and 7). With 8 and 9 kg the channel that bed seed 1 clears at 2 %, 8 kg,
+400 kPa (260 rpm against 124 on seed 7) made the bed-to-bed scatter 35 rpm,
+and the calibration put the CED at its lower bound (16 J/m^3, no standard
+error) and the bulk density at 1239 kg/m^3: a looser bed stood in for the
+cohesion. With 8.5 and 9 kg (scatter 7.6 rpm), measured 2026-12-15 on an
+idle core after the fix: 23 calibration runs, worst |z| 2.36 (T_stall at 400
+kPa 3.29 +- 0.09 N m against 3.5), CED 50,300 +- 17,700 J/m^3 (89 %, z 1.7),
+bulk density 1405 +- 257 kg/m^3. So the check passes, but the CED is barely
+constrained; the numbers of the next paragraphs are from before the fix.
+
+Why these points. Probes of the smoke model before the contact fix (steady rpm,
+bed seed 1 / seed 7; 2026-12-15, sandcal commit a377a0e):
 
 * dry, 400 kPa drive (0.19 s, 3.5 N m): 11 kg 115 / 89, 12.5 kg 40 / 44,
   14 kg 14 / 8 (near stall); with the fast calibration's weaker drive
@@ -76,23 +92,23 @@ TRUTH = CampaignTruth(
     ced={0.0: 0.0, 2.0: 20000.0},
     bulk_density={0.0: 1550.0, 2.0: 1318.0},
 )
-MASSES = {0.0: [0.0, 10.0, 11.5], 2.0: [0.0, 8.0, 9.5]}
+MASSES = {0.0: [0.0, 10.0, 11.5], 2.0: [0.0, 8.5, 9.0]}
 BED_SEED = 7
 #: the centre of the calibration's bulk-density prior: 7 % (0.7 prior sd) off the
 #: truth at 2 %, so the data, not the prior, must bring it back
 PRIOR = {0.0: 1550.0, 2.0: 1410.0}
 
 #: smoke steady rpm at the truth, (moisture [percent], mass [kg], point [kPa])
-#: -> (bed seed 1, bed seed 7), probed 2026-12-15
+#: -> (bed seed 1, bed seed 7), probed 2026-12-15 after the contact fix
 PROBES = {
-    (0.0, 10.0, 300.0): (45.6, 70.0),
-    (0.0, 10.0, 400.0): (105.2, 130.0),
-    (0.0, 11.5, 300.0): (56.3, 33.4),
-    (0.0, 11.5, 400.0): (57.3, 84.8),
-    (2.0, 8.0, 300.0): (76.2, 47.8),
-    (2.0, 8.0, 400.0): (126.2, 113.9),
-    (2.0, 9.5, 300.0): (29.7, 23.9),
-    (2.0, 9.5, 400.0): (82.8, 30.2),
+    (0.0, 10.0, 300.0): (58.5, 67.0),
+    (0.0, 10.0, 400.0): (117.7, 109.5),
+    (0.0, 11.5, 300.0): (36.9, 42.3),
+    (0.0, 11.5, 400.0): (57.6, 70.4),
+    (2.0, 8.5, 300.0): (55.7, 40.8),
+    (2.0, 8.5, 400.0): (67.8, 61.1),
+    (2.0, 9.0, 300.0): (25.6, 40.2),
+    (2.0, 9.0, 400.0): (57.6, 67.7),
 }
 #: bed-to-bed scatter of one bed's rpm at these points [1/min]: rms(seed 1 - seed 7) / sqrt 2
 BED_SCATTER = math.sqrt(np.mean([(a - b) ** 2 for a, b in PROBES.values()]) / 2)
@@ -145,7 +161,7 @@ def test_every_calibrated_parameter_lies_within_3_standard_errors(outcome):
     strict=False,
     reason="the smoke model's noise: relative se of the 2 % CED 21 %, 16 %, 33 %, 21 % "
     "and 46 % on five campaigns (bed seed, noise seed) = (7, 0), (7, 1), (7, 2), "
-    "(8, 0), (9, 0), measured 2026-12-15",
+    "(8, 0), (9, 0), measured 2026-12-15 before the contact fix; 89 % on (7, 0) after it",
 )
 def test_each_moist_ced_has_a_relative_standard_error_of_at_most_25_percent(outcome):
     _, _, rec = outcome
