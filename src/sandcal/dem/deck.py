@@ -151,7 +151,8 @@ def pair_blocks(table_file: str, cutoff: float, cohesive: bool = True) -> dict[s
     ``cohesive=False`` (a run or fill at CED = 0) gives plain ``pair_style
     granular`` without the table: the same forces to the last bit (the table
     adds exact zeros), without the cost of the table pair style and its own
-    neighbour list (a third of the run time, ``benchmarks/bench_deck.py``).
+    neighbour list (a quarter to a third of a moist ``r3mm`` run's time,
+    ``benchmarks/bench_deck_state.py``).
     """
     if not cohesive:
         return {
@@ -203,7 +204,7 @@ def neighbor_block(style: str) -> str:
     ``multi`` bins the sand (type 1) and the impeller (type 2) as two
     collections, each with its own cutoff: the shaft's 10 mm spheres set the
     cutoff of one list in ``bin`` style, so with 3 mm sand every build there
-    tested some 25 times too many pairs (``benchmarks/bench_deck.py``). The
+    tested some 20 times too many candidate pairs (``benchmarks/bench_deck_state.py``). The
     pairs found are the same; only their order in the list differs.
     """
     if style not in NEIGHBOR_STYLES:
