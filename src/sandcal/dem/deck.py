@@ -187,8 +187,8 @@ def atoms_block(stable_contacts: bool) -> str:
     at each hand-over the rolling resistance torque is reversed. How often that
     happens depends on the bins, so the steady rpm depended on the neighbour
     style. With stable contacts the run is the same to the bit in ``bin`` and
-    ``multi`` style (tests/test_dem.py), at no cost on one rank
-    (``benchmarks/bench_deck_state.py``).
+    ``multi`` style (tests/test_dem.py); on one rank it costs 9 % of a moist
+    ``r3mm`` run and nothing of a dry one (``benchmarks/bench_deck_state.py``).
     """
     if not stable_contacts:
         return "atom_modify     map array"
