@@ -35,31 +35,18 @@ import shutil
 import tempfile
 from pathlib import Path
 
+from bench_deck import timing  # the same parser of LAMMPS' timing breakdown
+
 from sandcal.dem import config as cf
 from sandcal.dem import deck, engine
-
-
-def timing(log: str) -> dict:
-    loop = re.findall(
-        r"^Loop time of (\S+) on \d+ procs for (\d+) steps with (\d+) atoms", log, re.M
-    )
-    t, steps, atoms = loop[-1]
-    out = dict(loop_s=float(t), steps=int(steps), atoms=int(atoms))
-    for sec in ("Pair", "Neigh", "Modify"):
-        m = re.findall(rf"^{sec}\s*\|.*\|\s*(\S+)\s*$", log, re.M)
-        out[sec.lower()] = float(m[-1]) if m else float("nan")
-    m = re.findall(r"^Neighbor list builds = (\d+)", log, re.M)
-    out["builds"] = int(m[-1]) if m else -1
-    return out
 
 
 def prepare(run: Path, folder: Path, variant: str, steps: int, radius: float) -> None:
     parts = variant.split("+")
     skin = next((float(p.split("=")[1]) for p in parts if p.startswith("skin=")), None)
     folder.mkdir(parents=True)
-    blocks = deck.pair_blocks("cohesion.table", 2 * radius, cohesive="table" in parts)
-    blocks["neighbor"] = deck.neighbor_block("bin" if "bin" in parts else "multi")
-    (folder / "contact.in").write_text(deck.render("contact.in", **blocks))
+    neighbor = "bin" if "bin" in parts else "multi"
+    (folder / "contact.in").write_text(deck.contact_deck(radius, "table" in parts, neighbor))
     (folder / "cohesion.table").write_text(deck.cohesion_table(1.0, radius, radius))
     stage = (run / "stage.in").read_text()
     (folder / "stage.in").write_text(re.sub(r"^write_restart.*$", "", stage, flags=re.M))
@@ -112,7 +99,8 @@ def main() -> int:
     print("variant            loop [s]  Pair%  Neigh%  Modify%  builds  speed-up (same sim. time)")
     for v, t in rows.items():
         print(
-            f"{v:18s} {t['loop_s']:8.1f}  {t['pair']:5.1f}  {t['neigh']:6.1f}  {t['modify']:7.1f}  "
+            f"{v:18s} {t['loop_s']:8.1f}  {t['pair_pct']:5.1f}  {t['neigh_pct']:6.1f}  "
+            f"{t['modify_pct']:7.1f}  "
             f"{t['builds']:6d}  {base / t['per_step_equiv']:5.2f}"
         )
     shutil.rmtree(work, ignore_errors=True)

@@ -39,10 +39,11 @@ def test_atomic_netcdf_roundtrip(tmp_path):
 def test_netcdf_writes_from_many_threads_at_once_all_succeed(tmp_path):
     # two DEM runs of a calibration (threads) that finish together write their
     # series at the same moment; HDF5 is not thread-safe without the lock
+    import threading
     from concurrent.futures import ThreadPoolExecutor
 
     ds = xr.Dataset({"rpm": (("time",), np.arange(20000.0))}, coords={"time": np.arange(20000)})
-    barrier = __import__("threading").Barrier(8)
+    barrier = threading.Barrier(8)
 
     def write(k):
         barrier.wait()

@@ -67,9 +67,7 @@ def _two_spheres(tmp_path, ced: float, gap: float, cohesive: bool | None = None)
     if cohesive is None:
         sim._write_contact(tmp_path, ced)
     else:
-        blocks = deck.pair_blocks("cohesion.table", 2 * r, cohesive=cohesive)
-        blocks["neighbor"] = deck.neighbor_block("multi")
-        (tmp_path / "contact.in").write_text(deck.render("contact.in", **blocks))
+        (tmp_path / "contact.in").write_text(deck.contact_deck(r, cohesive, "multi"))
         # the table is for CED = 1: the deck's CED variable is the live one
         (tmp_path / "cohesion.table").write_text(deck.cohesion_table(1.0, r, r))
     text = f"""{deck.header(values)}
@@ -269,10 +267,7 @@ def _rerun_by_hand(run: Path, folder: Path, contact: str, n_max: int | None = No
 
 
 def _contact(cohesive: bool, neighbor: str) -> str:
-    r = cf.resolve("smoke")["sand"]["radius"]
-    blocks = deck.pair_blocks("cohesion.table", 2 * r, cohesive=cohesive)
-    blocks["neighbor"] = deck.neighbor_block(neighbor)
-    return deck.render("contact.in", **blocks)
+    return deck.contact_deck(cf.resolve("smoke")["sand"]["radius"], cohesive, neighbor)
 
 
 def test_dry_run_without_the_cohesion_table_is_the_same_run_to_the_bit(tmp_path, beds):

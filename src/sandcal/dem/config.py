@@ -107,6 +107,10 @@ def resolve(preset: str = "fast", config: dict | str | Path | None = None) -> di
     return cfg
 
 
+#: the values of ``numerics.neighbor`` (:func:`sandcal.dem.deck.neighbor_block`)
+NEIGHBOR_STYLES = ("multi", "bin")
+
+
 def _validate(cfg: dict) -> None:
     positive = [
         ("sand", "radius"),
@@ -131,7 +135,7 @@ def _validate(cfg: dict) -> None:
         raise InputError("'sand.restitution' must be in (0, 1]", value=cfg["sand"]["restitution"])
     if cfg["impeller"]["width"] >= cfg["drum"]["diameter"]:
         raise InputError("the paddle is wider than the drum", value=cfg["impeller"]["width"])
-    if cfg["numerics"]["neighbor"] not in ("multi", "bin"):
+    if cfg["numerics"]["neighbor"] not in NEIGHBOR_STYLES:
         raise InputError(
             '\'numerics.neighbor\' must be "multi" or "bin"', value=cfg["numerics"]["neighbor"]
         )

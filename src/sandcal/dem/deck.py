@@ -16,6 +16,8 @@ from importlib import resources
 
 import numpy as np
 
+from .config import NEIGHBOR_STYLES
+
 TEMPLATES = ("fill.in", "run.in", "stage.in", "contact.in")
 
 
@@ -195,9 +197,6 @@ def atoms_block(stable_contacts: bool) -> str:
     return "atom_modify     map array sort 0 0.0   # a contact keeps its owner\nnewton          off"
 
 
-NEIGHBOR_STYLES = ("multi", "bin")
-
-
 def neighbor_block(style: str) -> str:
     """``neighbor`` and ``neigh_modify`` lines.
 
@@ -218,6 +217,15 @@ def neighbor_block(style: str) -> str:
         "neighbor        ${skin} multi\n"
         "neigh_modify    delay 0 every 1 check yes exclude type 2 2 collection/type 2 1 2"
     )
+
+
+def contact_deck(radius: float, cohesive: bool, neighbor: str) -> str:
+    """``contact.in`` for sand spheres of *radius* [m]: the contact model, the
+    SJKR2 table where *cohesive* (its file is ``cohesion.table``, see
+    :func:`cohesion_table`) and the neighbour lists in style *neighbor*."""
+    blocks = pair_blocks("cohesion.table", 2 * radius, cohesive=cohesive)
+    blocks["neighbor"] = neighbor_block(neighbor)
+    return render("contact.in", **blocks)
 
 
 def cohesion_table(ced: float, r_i: float, r_j: float, n: int = 2000, inner: float = 0.5) -> str:

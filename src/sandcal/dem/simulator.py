@@ -181,9 +181,8 @@ class Simulator(Beds):
     def _write_contact(self, folder: Path, ced: float) -> None:
         """``contact.in`` (and ``cohesion.table`` where the sand is cohesive)."""
         r = self.cfg["sand"]["radius"]
-        blocks = deck.pair_blocks("cohesion.table", 2 * r, cohesive=ced > 0)
-        blocks["neighbor"] = deck.neighbor_block(self.cfg["numerics"]["neighbor"])
-        write_text_atomic(folder / "contact.in", deck.render("contact.in", **blocks))
+        text = deck.contact_deck(r, ced > 0, self.cfg["numerics"]["neighbor"])
+        write_text_atomic(folder / "contact.in", text)
         if ced > 0:
             write_text_atomic(folder / "cohesion.table", deck.cohesion_table(1.0, r, r))
 
