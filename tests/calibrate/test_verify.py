@@ -91,3 +91,18 @@ def test_cli_option_reaches_the_settings(tmp_path, monkeypatch, capsys):
     ds = xr.open_dataset(processed / "calibration.nc")
     assert json.loads(ds.attrs["settings"])["verify_rounds"] == 1
     assert "verify final" in {str(s) for s in ds.sim_stage.values}
+
+
+def test_verification_stops_after_the_round_that_converged(targets):
+    """A round after which the refit would move no point by more than the
+    tolerance is the last: further rounds would rerun every point at
+    parameters the DEM noise cannot tell from these."""
+    plain = calibrate(targets, SIM)
+    n_off = int((_sand_drift(plain) > 0).sum())
+    ds = calibrate(targets, SIM, settings=Settings(verify_rounds=3, max_runs=200))
+    assert ds.attrs["verify_moved_rpm"] <= ds.attrs["tolerance_rpm"]
+    stages = [str(s) for s in ds.sim_stage.values]
+    # one round: exactly the points the search left away from its answer
+    assert sum(s == "verify final" for s in stages) == n_off
+    assert ds.attrs["n_simulations_new"] == plain.attrs["n_simulations_new"] + n_off
+    assert (_sand_drift(ds) == 0.0).all()

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import logging
+import math
 import time
 from collections.abc import Callable, Iterable
 
@@ -119,13 +120,16 @@ def search(
 def verify(st: State, runner: Runner) -> None:
     """The verification rounds (``Settings.verify_rounds``): run every point
     with sand whose closest run is not at the current parameters, refit, and
-    again. After the last round the parameters stay those the last runs were
+    again, up to that many rounds; a round after which the refitted surrogate
+    would move no point by more than the tolerance ends them (converged: a
+    further round would rerun every point at parameters it cannot tell from
+    these). After the last round the parameters stay those the last runs were
     made at (``st.theta_fixed``), so the table is the model at the reported
     answer; ``st.verify_moved`` [1/min] is how far the refitted surrogate's own
     optimum would still move the points (the largest change of a predicted
     rpm): more than the tolerance means the search has not converged, which
     the summary says."""
-    theta_v = None
+    theta_v, moved = None, math.nan
     for _ in range(st.settings.verify_rounds):
         reqs = st.unverified()
         if not reqs or runner.budget_left() <= 0:
@@ -134,17 +138,14 @@ def verify(st: State, runner: Runner) -> None:
         theta_v = st.theta
         runner.run(reqs, desc="verify at the final parameters")
         st.refresh()
+        moved = _moved(st, theta_v)
+        if moved <= st.settings.tol_sigma * st.sigma:
+            log.info("verify: converged (the refit moves no point by more than %.1f rpm)", moved)
+            break
     if theta_v is None:
         return
-    sets = st.settings
-    moved = 0.0
-    for key in sorted(st.active):
-        if key[1] > 0:
-            p_opt = st.theta.params(*key, sets.seed, sets.bulk_for(key[0]))
-            p_v = theta_v.params(*key, sets.seed, sets.bulk_for(key[0]))
-            moved = max(moved, abs(st.predict(key, p_opt) - st.predict(key, p_v)))
     st.theta, st.theta_fixed, st.verify_moved = theta_v, True, moved
-    tol = sets.tol_sigma * st.sigma
+    tol = st.settings.tol_sigma * st.sigma
     if moved > tol:
         log.warning(
             "verification: the refitted surrogate would still move a point by %.1f rpm "
@@ -152,3 +153,16 @@ def verify(st: State, runner: Runner) -> None:
             moved,
             tol,
         )
+
+
+def _moved(st: State, theta_v) -> float:
+    """The largest change of a predicted rpm over the points with sand between
+    the current optimum ``st.theta`` and *theta_v* [1/min]."""
+    sets = st.settings
+    moved = 0.0
+    for key in sorted(st.active):
+        if key[1] > 0:
+            p_opt = st.theta.params(*key, sets.seed, sets.bulk_for(key[0]))
+            p_v = theta_v.params(*key, sets.seed, sets.bulk_for(key[0]))
+            moved = max(moved, abs(st.predict(key, p_opt) - st.predict(key, p_v)))
+    return moved
