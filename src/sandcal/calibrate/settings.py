@@ -9,13 +9,17 @@ RAD_PER_RPM = 2.0 * math.pi / 60.0
 
 #: Bed-to-bed scatter of the steady rpm per LAMMPS preset [1/min]: the standard
 #: deviation over 5 bed seeds at the same point, the largest of a free, a
-#: contact and a heavy-contact point (0 % moisture, 7.5 / 10 / 12.5 kg, 400 kPa
-#: drive), measured with ``benchmarks/bench_fidelity.py`` (table in
-#: ``benchmarks/noise_floor.md``). One run's own standard error (its batch means)
-#: does not see it, because every run of a calibration uses the same bed seed.
-#: ``report`` is not measured yet (five fills and runs of 32,000 spheres): its
+#: contact, a heavy-contact and a near-stall point (0 % moisture, 7.5 / 10 /
+#: 12.5 / 15 kg), measured with ``benchmarks/bench_fidelity.py`` and
+#: ``benchmarks/bench_numerics.py`` (tables in ``benchmarks/noise_floor.md``).
+#: ``fast``: 8.7 / 16.8 / 12.9 / 4.5 rpm at the 400 kPa drive of the verified
+#: calibration, with the stable-contact decks of 2026-12-15 (8.1 was the value
+#: measured before them, at a stronger drive). ``smoke``: 8.4, measured before
+#: the stable contacts, not again. One run's own standard error (its batch
+#: means) does not see it, because every run of a calibration uses the same bed
+#: seed. ``r3mm`` is not measured (five fills and runs of 32,000 spheres): its
 #: calibrations fall back to the runs' errors and seed replicates.
-BED_SCATTER_RPM = {"fast": 8.1, "smoke": 8.4}
+BED_SCATTER_RPM = {"fast": 16.8, "smoke": 8.4}
 #: Degrees of freedom of a BED_SCATTER_RPM value: the 5 seeds of the point where
 #: the scatter was largest (``Settings.pool_noise`` weighs it by them).
 BED_SCATTER_DOF = 4
