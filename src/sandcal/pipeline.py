@@ -211,6 +211,7 @@ def _calibration_inputs(
     calibrate_bulk=True,
     staged=False,
     verify_rounds=0,
+    verify_seeds=1,
 ):
     """The simulator, its kind (or None), the targets and the settings of a calibration."""
     from .calibrate import Settings
@@ -233,6 +234,7 @@ def _calibration_inputs(
         calibrate_bulk=bool(calibrate_bulk),
         staged=bool(staged),
         verify_rounds=int(verify_rounds),
+        verify_seeds=int(verify_seeds),
     )
     return sim, kind, targets, settings
 
@@ -261,13 +263,14 @@ def calibrate(
     mpi_ranks: int = 1,
     workers: int = 1,
     client=None,
-    max_runs: int = 120,
+    max_runs: int = 150,
     t_stall_guess: float | None = None,
     seed: int = 1,
     bulk_density: PathLike | None = None,
     calibrate_bulk: bool = True,
     staged: bool = False,
     verify_rounds: int = 2,
+    verify_seeds: int = 2,
     labdata: PathLike | None = "labdata",
     figures: bool = True,
     coarse_preset: str | None = None,
@@ -283,7 +286,8 @@ def calibrate(
     and are calibrated with the CED, else they are fixed inputs. *staged* runs
     the points of one bed as one simulation with the drive stepped up
     (``Settings.staged``); *verify_rounds* runs the table's points at the final
-    parameters (``Settings.verify_rounds``). The study's own
+    parameters (``Settings.verify_rounds``), those in contact on *verify_seeds*
+    bed seeds (``Settings.verify_seeds``). The study's own
     calibration is read from *labdata* (where its tables are) and stored beside
     the result. With *coarse_preset* (multi-fidelity, :mod:`sandcal.calibrate.multifidelity`)
     a calibration with that preset runs first (from the cache where it has run
@@ -306,6 +310,7 @@ def calibrate(
         calibrate_bulk=calibrate_bulk,
         staged=staged,
         verify_rounds=verify_rounds,
+        verify_seeds=verify_seeds,
     )
     sim, kind, targets, settings = _calibration_inputs(
         processed, sim, points=points, moistures=moistures, preset=preset, **inputs

@@ -6,6 +6,7 @@ import logging
 import math
 import time
 from collections.abc import Callable, Iterable
+from dataclasses import replace
 
 from ..seam import SimParams, SimResult
 from .result import assemble
@@ -136,7 +137,12 @@ def verify(st: State, runner: Runner) -> None:
             break
         log.info("verify: %d points at the final parameters", len(reqs))
         theta_v = st.theta
-        runner.run(reqs, desc="verify at the final parameters")
+        seeds = _seed_requests(st, reqs)
+        runner.run(reqs + [r for r, _ in seeds], desc="verify at the final parameters")
+        for (params, _, _), of in seeds:
+            rec = runner.records.get(runner.key(params))
+            if rec is not None:
+                rec.replicate_of = runner.key(of)
         st.refresh()
         moved = _moved(st, theta_v)
         if moved <= st.settings.tol_sigma * st.sigma:
@@ -153,6 +159,21 @@ def verify(st: State, runner: Runner) -> None:
             moved,
             tol,
         )
+
+
+def _seed_requests(st: State, reqs) -> list:
+    """Bed-seed replicates of the verification requests in contact
+    (``Settings.verify_seeds``), each with the parameters of the run it
+    replicates."""
+    out = []
+    for params, tags, _ in reqs:
+        key = next(iter(tags))
+        if st.settings.verify_seeds > 1 and st.in_contact(key, params):
+            for i in range(1, st.settings.verify_seeds):
+                out.append(
+                    ((replace(params, seed=params.seed + i), set(tags), "verify seeds"), params)
+                )
+    return out
 
 
 def _moved(st: State, theta_v) -> float:

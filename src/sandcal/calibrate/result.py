@@ -36,10 +36,11 @@ def _variable(var: Var, data):
 
 
 def _model_vs_experiment(st: State, moist, masses, pts) -> dict:
-    """The experiment, the model run closest to the final parameters and their
-    difference, per (moisture, mass, point)."""
+    """The experiment, the model run closest to the final parameters (the mean
+    over its bed seeds where it was run on several) and their difference, per
+    (moisture, mass, point)."""
     shape = (moist.size, masses.size, pts.size)
-    out = {k: np.full(shape, np.nan) for k in ("exp", "exp_se", "mod", "mod_se", "drift")}
+    out = {k: np.full(shape, np.nan) for k in ("exp", "exp_se", "mod", "mod_se", "drift", "seeds")}
     used = np.full(shape, "", dtype=object)
     for t in st.problem.targets:
         i, j, k = (
@@ -50,10 +51,11 @@ def _model_vs_experiment(st: State, moist, masses, pts) -> dict:
         out["exp"][i, j, k] = t.rpm
         out["exp_se"][i, j, k] = t.se
         key = (t.moisture, t.mass, t.point)
-        rec, d = st.best_record(key) if key in st.active else (None, math.inf)
+        runs, d = st.seed_runs(key) if key in st.active else ([], math.inf)
+        rec = runs[0] if runs else None
         if rec is not None:
-            out["mod"][i, j, k] = rec.result.rpm
-            out["mod_se"][i, j, k] = rec.result.rpm_se
+            out["mod"][i, j, k], out["mod_se"][i, j, k] = _pooled(runs)
+            out["seeds"][i, j, k] = len(runs)
             out["drift"][i, j, k] = d
             used[i, j, k] = rec.key
         elif st.predict_missing and st.S is not None:
@@ -62,6 +64,7 @@ def _model_vs_experiment(st: State, moist, masses, pts) -> dict:
             params = st.theta.params(*key, st.settings.seed, st.settings.bulk_for(t.moisture))
             out["mod"][i, j, k] = st.predict(key, params)
             out["mod_se"][i, j, k] = st.sigma if t.mass > 0 else 0.0
+            out["seeds"][i, j, k] = 0.0
             out["drift"][i, j, k] = 0.0
             used[i, j, k] = spec.SURROGATE_KEY
     diff = out["mod"] - out["exp"]
@@ -70,10 +73,22 @@ def _model_vs_experiment(st: State, moist, masses, pts) -> dict:
         "experiment_rpm_se": out["exp_se"],
         "model_rpm": out["mod"],
         "model_rpm_se": out["mod_se"],
+        "model_beds": out["seeds"],
         "difference": diff,
         "model_drift": out["drift"],
         "model_sim_key": used,
     }
+
+
+def _pooled(runs) -> tuple[float, float]:
+    """Mean steady rpm of the runs of one point on different bed seeds and its
+    standard error: the larger of the runs' own errors combined and the
+    seeds' scatter over sqrt(n) (one run: its own)."""
+    rpm = np.array([r.result.rpm for r in runs], float)
+    se = np.array([r.result.rpm_se for r in runs], float)
+    own = float(np.sqrt(np.nansum(se**2))) / rpm.size
+    spread = float(np.std(rpm, ddof=1) / math.sqrt(rpm.size)) if rpm.size > 1 else 0.0
+    return float(rpm.mean()), max(own, spread)
 
 
 def _period_from_baseline(b, bs, t, ts, c):

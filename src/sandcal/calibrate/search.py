@@ -313,10 +313,12 @@ class State:
             for t in self.problem.targets
             if t.moisture == 0.0 or t.moisture in self.wet_open
         }
-        sig = {
-            (t.moisture, t.mass, t.point): math.hypot(t.se, self.sigma)
-            for t in self.problem.targets
-        }
+        sig = {}
+        for t in self.problem.targets:
+            key = (t.moisture, t.mass, t.point)
+            # a point run on n beds at the current parameters: the DEM noise of their mean
+            n = len(self.seed_runs(key)[0]) if self.theta is not None and key in self.active else 0
+            sig[key] = math.hypot(t.se, self.sigma / math.sqrt(max(n, 1)))
         return y, dict(self.problem.base), sig
 
     def predict(self, key, params: SimParams) -> float:
@@ -341,6 +343,38 @@ class State:
             if d < drift:
                 best, drift = r, d
         return best, drift
+
+    def seed_runs(self, key):
+        """The runs the table pools at *key*: its closest run and, when that is
+        at the current parameters, the bed-seed replicates run beside it there
+        (``Settings.verify_seeds``); and the drift of the closest run."""
+        rec, drift = self.best_record(key)
+        if rec is None:
+            return [], drift
+        if drift > 0.0:
+            return [rec], drift
+        base = replace(rec.params, seed=0)
+        same = [
+            r
+            for r in self.records()
+            if r is not rec
+            and r.ok
+            and key in r.tags
+            and r.replicate_of == rec.key
+            and replace(r.params, seed=0) == base
+        ]
+        return [rec, *same], drift
+
+    def in_contact(self, key, params) -> bool:
+        """Whether the surrogate puts *key* at *params* in the regime whose
+        bed-to-bed scatter is largest (contact and heavy contact: between
+        ``Settings.seed_band`` of the no-sand rpm at that pressure;
+        ``benchmarks/noise_floor.md``)."""
+        free = self.problem.base.get(key[2], math.nan)
+        if key[1] <= 0 or not (free > 0) or self.S is None:
+            return False
+        lo, hi = self.settings.seed_band
+        return lo * free <= self.predict(key, params) <= hi * free
 
     def failed_at(self, key, params):
         """Whether the run at *params* failed and so did its retry at half the

@@ -97,6 +97,19 @@ class Settings:
         (:meth:`State.unverified`). 0 (the default): the table holds the
         closest runs, up to the tolerance away by the surrogate (which does
         not see a response that jumps; ``benchmarks/bench_verify.py``).
+    verify_seeds : int
+        In the verification rounds, run each point the surrogate puts in
+        contact (``seed_band``) on this many bed seeds (``seed``, ``seed`` + 1,
+        ...) and let the table hold their mean: one bed's steady rpm scatters
+        by up to 17 rpm there with ``fast`` (``BED_SCATTER_RPM``), as much as
+        the misfit, while the lab's targets are means over two runs on two
+        days. The fit weighs such a point with the DEM noise of the mean,
+        ``s / sqrt(n)``. 1 (the default): one bed per point.
+    seed_band : tuple
+        The contact regime for ``verify_seeds``: a predicted rpm between these
+        fractions of the no-sand rpm at that pressure. Free running (above 0.9:
+        8.7 rpm of scatter) and near stall (below 0.2: 4.5 rpm) scatter 2-4
+        times less.
     staged : bool
         Run the requests of one round that share a bed (same mass, CED, bulk
         density, seed) as one staged simulation, the drives in increasing
@@ -122,6 +135,8 @@ class Settings:
     staged: bool = False
     pool_noise: bool = False
     verify_rounds: int = 0
+    verify_seeds: int = 1
+    seed_band: tuple = (0.2, 0.9)
 
     def bulk_calibrated(self, moisture: float) -> bool:
         """Whether the bulk density at *moisture* is calibrated (a moist

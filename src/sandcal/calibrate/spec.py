@@ -78,6 +78,7 @@ RESULT: dict[str, Var] = {
     "experiment_rpm_se": Var(RPM_UNITS, "standard error of experiment_rpm", TABLE),
     "model_rpm": Var(RPM_UNITS, "simulated steady rpm at the calibrated parameters", TABLE),
     "model_rpm_se": Var(RPM_UNITS, "standard error of model_rpm", TABLE),
+    "model_beds": Var("1", "number of bed seeds whose mean steady rpm is model_rpm", TABLE),
     "difference": Var(RPM_UNITS, "model minus experiment", TABLE),
     "model_drift": Var(
         RPM_UNITS,

@@ -158,6 +158,14 @@ def summary(ds: xr.Dataset) -> str:
             f"verified: {done}; refitted on the verification runs, the surrogate would "
             f"still move a point by {moved:.1f} rpm ({conv})"
         )
+        if "model_beds" in ds:
+            beds = ds["model_beds"].values
+            multi = beds[np.isfinite(beds) & (beds > 1)]
+            if multi.size:
+                lines.append(
+                    f"{multi.size} points in contact are the mean over {int(multi.max())} "
+                    "bed seeds (the bed-to-bed scatter is largest there)"
+                )
     bound = json.loads(a.get("at_search_bound", "[]"))
     if bound:
         lines.append("at the search bound (no standard error): " + ", ".join(bound))

@@ -54,9 +54,9 @@ def add_arguments(p):
     p.add_argument(
         "--max-runs",
         type=int,
-        default=120,
+        default=150,
         metavar="N",
-        help="most new simulations in this call (default 120)",
+        help="most new simulations in this call (default 150)",
     )
     p.add_argument(
         "--t-stall-guess",
@@ -94,6 +94,15 @@ def add_arguments(p):
         "again, N times; the answer is then the last parameters every point was run at, so the "
         "model table is the model at its answer (default 2; 0: the table holds the closest "
         "runs, up to the tolerance away, as the surrogate judges)",
+    )
+    p.add_argument(
+        "--verify-seeds",
+        type=int,
+        default=2,
+        metavar="N",
+        help="in the verification rounds, run each point the model has in contact with the sand "
+        "on N bed seeds and take their mean (one bed's rpm scatters by up to 17 rpm there "
+        "with the fast preset; default 2; 1: one bed per point)",
     )
     p.add_argument(
         "--coarse-preset",
@@ -142,6 +151,8 @@ def run(args) -> int:
 
     if args.workers < 1:
         raise InputError("--workers must be at least 1", value=args.workers)
+    if args.verify_seeds < 1:
+        raise InputError("--verify-seeds must be at least 1", value=args.verify_seeds)
     masses = args.masses
     if masses not in (None, "contact"):
         masses = options.floats(masses, "--masses")
@@ -159,6 +170,7 @@ def run(args) -> int:
         calibrate_bulk=not args.fixed_bulk_density,
         staged=args.staged,
         verify_rounds=args.verify_rounds,
+        verify_seeds=args.verify_seeds,
     )
     if args.dry_run:
         rows = pipeline.calibration_plan(args.processed, args.simulator, **kw)

@@ -83,6 +83,7 @@ def model_vs_experiment_table(ds: xr.Dataset):
                         "ced_J_m3": float(ds["ced"].sel(moisture=m)) if k > 0 else 0.0,
                         "model_rpm": float(sel["model_rpm"]),
                         "model_rpm_se": float(sel["model_rpm_se"]),
+                        "model_beds": float(sel["model_beds"]) if "model_beds" in ds else 1.0,
                         "experiment_rpm": e,
                         "experiment_rpm_se": float(sel["experiment_rpm_se"]),
                         "difference_rpm": float(sel["difference"]),
