@@ -151,19 +151,9 @@ def _at(ds, mo, m, p):
         (["--preset", "r3mm", "--coarse-preset", "report"], ("must differ",)),
     ],
 )
-def test_coarse_preset_errors_are_exit_2(tmp_path, capsys, monkeypatch, extra, words):
-    import xarray as xr
-
-    import sandcal.fit
-    import sandcal.io.trendlines
-
-    processed = tmp_path / "processed"
-    processed.mkdir()
-    (processed / "trendlines.nc").write_bytes(b"")
-    tg = make_targets(StandIn(), seed=1)
-    monkeypatch.setattr(sandcal.io.trendlines, "open_trendlines", lambda path: xr.Dataset())
-    monkeypatch.setattr(sandcal.fit, "calibration_targets", lambda trend, points: tg)
-    rc = main(["calibrate", "--processed", str(processed), *extra])
+def test_coarse_preset_errors_are_exit_2(standin_cli, capsys, extra, words):
+    processed, argv = standin_cli
+    rc = main([*argv[:3], *extra])  # the simulator is part of *extra*
     err = capsys.readouterr().err
     assert rc == 2
     assert all(w in err for w in words) and "Traceback" not in err, err

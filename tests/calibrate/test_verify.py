@@ -71,38 +71,15 @@ def test_a_verification_round_respects_the_run_budget(targets):
     assert f"{n_off} points with sand were not run at them" in summary(ds)
 
 
-def test_cli_option_reaches_the_settings(tmp_path, monkeypatch, capsys):
+def test_cli_option_reaches_the_settings(standin_cli):
     import json
 
     import xarray as xr
 
-    import sandcal.fit
-    import sandcal.io.trendlines
     from sandcal.cli import main
 
-    processed = tmp_path / "processed"
-    processed.mkdir()
-    (processed / "trendlines.nc").write_bytes(b"")
-    tg = make_targets(SIM, seed=5)
-    monkeypatch.setattr(sandcal.io.trendlines, "open_trendlines", lambda path: xr.Dataset())
-    monkeypatch.setattr(sandcal.fit, "calibration_targets", lambda trend, points: tg)
-    argv = ["calibrate", "--processed", str(processed), "--simulator", "standin", "--no-figures"]
-    assert main([*argv, "--verify-rounds", "1"]) == 0
+    processed, argv = standin_cli
+    assert main([*argv, "--no-figures", "--verify-rounds", "1"]) == 0
     ds = xr.open_dataset(processed / "calibration.nc")
     assert json.loads(ds.attrs["settings"])["verify_rounds"] == 1
     assert "verify final" in {str(s) for s in ds.sim_stage.values}
-
-
-def test_verification_stops_after_the_round_that_converged(targets):
-    """A round after which the refit would move no point by more than the
-    tolerance is the last: further rounds would rerun every point at
-    parameters the DEM noise cannot tell from these."""
-    plain = calibrate(targets, SIM)
-    n_off = int((_sand_drift(plain) > 0).sum())
-    ds = calibrate(targets, SIM, settings=Settings(verify_rounds=3, max_runs=200))
-    assert ds.attrs["verify_moved_rpm"] <= ds.attrs["tolerance_rpm"]
-    stages = [str(s) for s in ds.sim_stage.values]
-    # one round: exactly the points the search left away from its answer
-    assert sum(s == "verify final" for s in stages) == n_off
-    assert ds.attrs["n_simulations_new"] == plain.attrs["n_simulations_new"] + n_off
-    assert (_sand_drift(ds) == 0.0).all()

@@ -76,29 +76,14 @@ def test_one_seed_runs_no_replicates():
     assert all(len(st.seed_runs(k)[0]) <= 1 for k in st.active)
 
 
-def _cli(tmp_path, monkeypatch):
-    import xarray as xr
-
-    import sandcal.fit
-    import sandcal.io.trendlines
-
-    processed = tmp_path / "processed"
-    processed.mkdir()
-    (processed / "trendlines.nc").write_bytes(b"")
-    tg = make_targets(SIM, seed=5)
-    monkeypatch.setattr(sandcal.io.trendlines, "open_trendlines", lambda path: xr.Dataset())
-    monkeypatch.setattr(sandcal.fit, "calibration_targets", lambda trend, points: tg)
-    return processed, ["calibrate", "--processed", str(processed), "--simulator", "standin"]
-
-
-def test_cli_verify_seeds_reaches_the_settings(tmp_path, monkeypatch):
+def test_cli_verify_seeds_reaches_the_settings(standin_cli):
     import json
 
     import xarray as xr
 
     from sandcal.cli import main
 
-    processed, argv = _cli(tmp_path, monkeypatch)
+    processed, argv = standin_cli
     assert main([*argv, "--no-figures", "--verify-seeds", "3"]) == 0
     ds = xr.open_dataset(processed / "calibration.nc")
     assert json.loads(ds.attrs["settings"])["verify_seeds"] == 3
@@ -106,10 +91,10 @@ def test_cli_verify_seeds_reaches_the_settings(tmp_path, monkeypatch):
     assert "verify seeds" in {str(s) for s in ds.sim_stage.values}
 
 
-def test_cli_refuses_fewer_than_one_seed(tmp_path, monkeypatch, capsys):
+def test_cli_refuses_fewer_than_one_seed(standin_cli, capsys):
     from sandcal.cli import main
 
-    _, argv = _cli(tmp_path, monkeypatch)
+    _, argv = standin_cli
     assert main([*argv, "--verify-seeds", "0"]) == 2
     err = capsys.readouterr().err
     assert "--verify-seeds must be at least 1" in err and "Traceback" not in err
