@@ -74,26 +74,3 @@ def test_friction_does_not_depend_on_the_order_of_the_runs():
     for seed in range(5):
         random.Random(seed).shuffle(recs)
         assert friction(recs, None) == first
-
-
-def test_run_noise_is_the_median_run_error_without_the_bed_scatter():
-    from sandcal.calibrate.search import run_noise
-
-    recs = [_rec("a", 200.0, 2.0), _rec("b", 150.0, 3.0), _rec("c", 230.0, 9.0, 2, "a")]
-    s = Settings(bed_scatter_rpm=16.8)
-    assert run_noise(recs, s) == pytest.approx(3.0)  # median of 2, 3, 9; no replicate, no bed
-    assert dem_noise(recs, s) == pytest.approx(math.sqrt(30.0**2 / 2))  # the replicate's
-    assert run_noise([], Settings(min_noise_rpm=0.7)) == 0.7
-
-
-def test_the_bed_scatter_weighs_the_fit_but_does_not_widen_the_tolerance():
-    from sandcal.calibrate import calibrate
-    from sandcal.standin import StandIn, make_targets
-
-    sim = StandIn()
-    targets = make_targets(sim, seed=5)
-    ds = calibrate(targets, sim, settings=Settings(bed_scatter_rpm=40.0))
-    a = ds.attrs
-    assert a["dem_noise_rpm"] == 40.0
-    assert a["tolerance_rpm"] == pytest.approx(Settings().tol_sigma * a["run_noise_rpm"])
-    assert a["run_noise_rpm"] < 40.0

@@ -43,11 +43,8 @@ class Settings:
         Upper bound of the CED search [J/m^3].
     tol_sigma : float
         A point is re-simulated when the parameters moved its predicted rpm by
-        more than ``tol_sigma`` times the noise of a run on its own bed (the
-        median of the runs' own standard errors; every run of the search is on
-        the same bed); the default 1.96*sqrt(2) is the 95 % band of the
-        difference of two runs that differ by noise only. The bed-to-bed
-        scatter weighs the fit but does not widen this band.
+        more than ``tol_sigma`` times the DEM noise; the default 1.96*sqrt(2)
+        is the 95 % band of the difference of two runs that differ by noise only.
     min_noise_rpm : float
         Floor of the DEM noise estimate [1/min].
     min_target_se : float
