@@ -56,10 +56,13 @@ def test_calibrate_writes_outputs_and_reruns_from_cache(fake_fit, capsys):
     assert ds.attrs["product"] == "sandcal calibration"
     n_new = ds.attrs["n_simulations_new"]
     # the search takes at most 40 runs; the two verification rounds (the default)
-    # add at most one run per point with sand each
-    n_verify = int(sum(str(s) == "verify final" for s in ds.sim_stage.values))
+    # add at most one run per point with sand each, and a second bed (--verify-seeds 2)
+    # at the points in contact
+    stages = [str(s) for s in ds.sim_stage.values]
+    n_verify = sum(s in ("verify final", "verify seeds") for s in stages)
     assert 0 < n_new - n_verify <= 40
-    assert n_verify <= 2 * 27
+    assert sum(s == "verify final" for s in stages) <= 2 * 27
+    assert sum(s == "verify seeds" for s in stages) <= 2 * 27
     assert "verified: every point with sand was run at the reported parameters" in out
     assert len(list((fake_fit / "cache" / "runs").glob("*.json"))) == n_new
     csv = pd.read_csv(fake_fit / "model_vs_experiment.csv", comment="#")
