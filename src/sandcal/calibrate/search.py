@@ -353,16 +353,8 @@ class State:
             return [], drift
         if drift > 0.0:
             return [rec], drift
-        base = replace(rec.params, seed=0)
-        same = [
-            r
-            for r in self.records()
-            if r is not rec
-            and r.ok
-            and key in r.tags
-            and r.replicate_of == rec.key
-            and replace(r.params, seed=0) == base
-        ]
+        # a verification's bed replicates name the run they replicate (calibration.verify)
+        same = [r for r in self.records() if r.ok and r.replicate_of == rec.key and key in r.tags]
         return [rec, *same], drift
 
     def in_contact(self, key, params) -> bool:
