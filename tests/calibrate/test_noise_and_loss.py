@@ -74,3 +74,48 @@ def test_friction_does_not_depend_on_the_order_of_the_runs():
     for seed in range(5):
         random.Random(seed).shuffle(recs)
         assert friction(recs, None) == first
+
+
+def test_run_noise_is_the_median_run_error_without_the_bed_scatter():
+    from sandcal.calibrate.search import run_noise
+
+    recs = [_rec("a", 200.0, 2.0), _rec("b", 150.0, 3.0), _rec("c", 230.0, 9.0, 2, "a")]
+    s = Settings(bed_scatter_rpm=16.8)
+    assert run_noise(recs, s) == pytest.approx(3.0)  # median of 2, 3, 9; no replicate, no bed
+    assert dem_noise(recs, s) == pytest.approx(math.sqrt(30.0**2 / 2))  # the replicate's
+    assert run_noise([], Settings(min_noise_rpm=0.7)) == 0.7
+
+
+def test_the_bed_scatter_weighs_the_fit_but_does_not_widen_the_tolerance():
+    from sandcal.calibrate import calibrate
+    from sandcal.standin import StandIn, make_targets
+
+    sim = StandIn()
+    targets = make_targets(sim, seed=5)
+    ds = calibrate(targets, sim, settings=Settings(bed_scatter_rpm=40.0))
+    a = ds.attrs
+    assert a["dem_noise_rpm"] == 40.0
+    assert a["tolerance_rpm"] == pytest.approx(Settings().tol_sigma * a["run_noise_rpm"])
+    assert a["run_noise_rpm"] < 40.0
+
+
+def test_the_tolerance_has_the_free_regime_bed_scatter_as_its_floor():
+    from sandcal.calibrate import calibrate
+    from sandcal.standin import StandIn, make_targets
+
+    sim = StandIn()
+    targets = make_targets(sim, seed=5)
+    ds = calibrate(targets, sim, settings=Settings(bed_scatter_rpm=40.0, tol_floor_rpm=15.0))
+    a = ds.attrs
+    assert a["run_noise_rpm"] < 15.0  # the stand-in's own errors are smaller than the floor
+    assert a["tolerance_rpm"] == pytest.approx(Settings().tol_sigma * 15.0)
+    assert a["dem_noise_rpm"] == 40.0  # the contact regime's scatter still weighs the fit
+
+
+def test_the_lammps_presets_get_their_measured_floors():
+    from sandcal.calibrate.settings import preset_noise
+
+    fast = Settings(**preset_noise("fast"))
+    assert (fast.bed_scatter_rpm, fast.tol_floor_rpm) == (16.8, 8.7)  # benchmarks/noise_floor.md
+    assert fast.tol_floor_rpm <= fast.bed_scatter_rpm  # free running scatters least
+    assert preset_noise("r3mm") == {"bed_scatter_rpm": 0.0, "tol_floor_rpm": 0.0}  # not measured
