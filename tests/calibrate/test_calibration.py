@@ -6,8 +6,9 @@ import math
 import numpy as np
 import pytest
 
-from sandcal.calibrate import STUDY_SELECTION, Settings, calibrate, period_for, plan
+from sandcal.calibrate import STUDY_SELECTION, Settings, calibrate, period_for, plan, plan_table
 from sandcal.calibrate.runner import RunCache, run_key
+from sandcal.calibrate.targets import select_targets
 from sandcal.seam import SimParams, SimResult
 from sandcal.standin import DEFAULT_TRUTH, StandIn, make_targets
 
@@ -432,3 +433,24 @@ def test_interrupted_result_is_never_cached(tmp_path):
     p = SimParams(10.0, 0.0, 0.2, 3.0)
     cache.put("k", p, {}, SimResult("interrupted", reason="SIGTERM"))
     assert cache.get("k") is None and len(cache) == 0
+
+
+def test_dry_run_counts_the_verification_rounds_and_the_second_beds(tmp_path, targets):
+    cache = RunCache(tmp_path / "runs")
+    search = plan(targets, SIM, cache=cache)
+    s = Settings(verify_rounds=2, verify_seeds=3)
+    rows = plan(targets, SIM, cache=cache, settings=s)
+    assert rows[: len(search)] == search  # the search's rows are unchanged
+    extra = rows[len(search) :]
+    problem = select_targets(targets, None, None, None, min_se=s.min_target_se)
+    sand = [t for t in problem.targets if t.mass > 0]
+    lo, hi = s.seed_band
+    contact = [t for t in sand if lo * problem.base[t.point] <= t.rpm <= hi * problem.base[t.point]]
+    assert 0 < len(contact) < len(sand)  # the stand-in campaign has both regimes
+    # per round: every point with sand once, the contact points on two more beds
+    assert len(extra) == 2 * (len(sand) + 2 * len(contact))
+    assert {r["phase"] for r in extra} >= {"verify 1", "verify 2", "verify 2 bed 3"}
+    assert all(not r["exact"] and not r["cached"] for r in extra)
+    beds = {r["params"].seed for r in extra if r["phase"].endswith("bed 3")}
+    assert beds == {s.seed + 2}
+    assert "verification rows are the most it runs" in plan_table(rows)

@@ -24,7 +24,12 @@ def plan(
     Returns a list of dicts (phase, params, cached, cost_s) for the first
     phase, whose inputs are known before any run, and for the later phases one
     row per target point at the starting drive (their drive is decided by the
-    earlier runs, so these are estimates of count and cost).
+    earlier runs, so these are estimates of count and cost). With
+    ``settings.verify_rounds`` each round adds one row per point with sand
+    (the most it runs: a round that converges is the last), and with
+    ``settings.verify_seeds`` > 1 the further beds of the points whose
+    *measured* rpm lies in the contact band ``settings.seed_band`` (the
+    calibration decides by its surrogate, which aims at the measured values).
     """
     settings = settings or Settings()
     if not isinstance(cache, RunCache):
@@ -62,6 +67,41 @@ def plan(
                     "cost_s": float(sim.estimate_cost(prm)),
                 }
             )
+    rows += _verification_rows(problem, theta, sim, settings)
+    return rows
+
+
+def _verification_rows(problem, theta, sim, settings: Settings) -> list[dict]:
+    """Estimated rows of the verification rounds (see :func:`plan`)."""
+    rows = []
+    lo, hi = settings.seed_band
+    for rnd in range(1, settings.verify_rounds + 1):
+        for t in problem.targets:
+            if t.mass <= 0:
+                continue
+            free = problem.base.get(t.point, 0.0)
+            beds = settings.verify_seeds if lo * free <= t.rpm <= hi * free else 1
+            for b in range(beds):
+                prm = make_params(
+                    t.mass,
+                    0.0 if t.moisture == 0 else 5000.0,
+                    theta.period[t.point],
+                    theta.t_stall[t.point],
+                    settings.seed + b,
+                    bulk_density=settings.bulk_for(t.moisture),
+                )
+                rows.append(
+                    {
+                        "phase": f"verify {rnd}" if b == 0 else f"verify {rnd} bed {b + 1}",
+                        "moisture": t.moisture,
+                        "mass": t.mass,
+                        "point": t.point,
+                        "params": prm,
+                        "exact": False,
+                        "cached": False,
+                        "cost_s": float(sim.estimate_cost(prm)),
+                    }
+                )
     return rows
 
 
@@ -82,7 +122,8 @@ def plan_table(rows: list[dict], workers: int = 1) -> str:
     total = sum(r["cost_s"] for r in todo)
     lines.append(
         f"{len(rows)} target simulations ({len(rows) - len(todo)} cached), plus a seed "
-        f"replicate and a few refinements; estimated cost {total:.0f} s "
+        f"replicate and a few refinements (the verification rows are the most it "
+        f"runs: a round that converges is the last); estimated cost {total:.0f} s "
         f"({total / 3600:.2f} h) at {workers} worker(s): "
         f"{total / max(workers, 1) / 3600:.2f} h wall"
     )
