@@ -215,7 +215,7 @@ def _calibration_inputs(
 ):
     """The simulator, its kind (or None), the targets and the settings of a calibration."""
     from .calibrate import Settings
-    from .calibrate.settings import preset_noise
+    from .calibrate.settings import BED_SCATTER_RPM
     from .fit import calibration_targets
     from .io.trendlines import open_trendlines
 
@@ -229,7 +229,7 @@ def _calibration_inputs(
         t_stall_guess=float(guess),
         max_runs=max_runs,
         seed=seed,
-        **(preset_noise(preset) if kind == "dem" else {}),
+        bed_scatter_rpm=BED_SCATTER_RPM.get(preset, 0.0) if kind == "dem" else 0.0,
         bulk_density=_bulk_density(bulk_density, targets, moistures),
         calibrate_bulk=bool(calibrate_bulk),
         staged=bool(staged),

@@ -145,13 +145,13 @@ def verify(st: State, runner: Runner) -> None:
                 rec.replicate_of = runner.key(of)
         st.refresh()
         moved = _moved(st, theta_v)
-        if moved <= st.tolerance:
+        if moved <= st.settings.tol_sigma * st.sigma:
             log.info("verify: converged (the refit moves no point by more than %.1f rpm)", moved)
             break
     if theta_v is None:
         return
     st.theta, st.theta_fixed, st.verify_moved = theta_v, True, moved
-    tol = st.tolerance
+    tol = st.settings.tol_sigma * st.sigma
     if moved > tol:
         log.warning(
             "verification: the refitted surrogate would still move a point by %.1f rpm "

@@ -180,7 +180,7 @@ def multifidelity(
     keys = correction_points(coarse.problem)
     st.active = set(keys)
     st.theta = coarse.theta  # the first fine round runs at the coarse answer
-    st.sigma, st.sigma_run = coarse.sigma, coarse.sigma_run
+    st.sigma = coarse.sigma
     t0 = time.perf_counter()
     reqs = [(p, tags, f"fine correction:{kind}") for p, tags, kind in st.needed()]
     if reqs:

@@ -247,24 +247,6 @@ def friction(records: list[Record], problem: Problem) -> dict:
     return out
 
 
-def run_noise(records: list[Record], settings: Settings) -> float:
-    """Noise of one run's rpm on its own bed [1/min]: the median of the runs'
-    own standard errors (batch means), at least ``settings.min_noise_rpm``.
-
-    It sets the search's tolerance: every run of the search is on the same bed
-    (``Settings.seed``), so whether the parameters moved a point far enough to
-    run it again is a question about that bed, which its runs answer to within
-    their own errors. The bed-to-bed scatter (:func:`dem_noise`) is how far
-    that bed's model may lie from the model over all beds, and so from the lab:
-    it weighs the fit, it is not a reason to stop refining."""
-    se = [
-        r.result.rpm_se
-        for r in records
-        if r.ok and r.params.mass > 0 and r.result.rpm > 0 and math.isfinite(r.result.rpm_se)
-    ]
-    return max(float(np.median(se)) if se else 0.0, settings.min_noise_rpm)
-
-
 def dem_noise(records: list[Record], settings: Settings) -> float:
     """DEM noise of one run's rpm [1/min]: the larger of the runs' own standard
     errors, the seed-replicate scatter and the bed-to-bed scatter measured for
@@ -299,8 +281,7 @@ class State:
     wet_open: set = field(default_factory=set)
     theta: Theta | None = None
     S: Surrogate | None = None
-    sigma: float = 0.0  # DEM noise of one run against the model over all beds [1/min]
-    sigma_run: float = 0.0  # noise of one run on its own bed (run_noise) [1/min]
+    sigma: float = 0.0
     rounds: int = 0
     theta_fixed: bool = False  # verification: the reported answer is the last verified theta
     predict_missing: bool = False  # multi-fidelity: a point without a run takes the surrogate's
@@ -314,22 +295,11 @@ class State:
 
     def refresh(self):
         self.theta_fixed = False
-        recs = self.records()
-        self.S, self.sigma = self.fit(recs)
-        self.sigma_run = run_noise(recs, self.settings)
+        self.S, self.sigma = self.fit(self.records())
         y, ybase, sig = self.weights()
         self.theta = solve(
             self.problem, self.S, y, ybase, sig, self.settings, self.theta, self.wet_open
         )
-
-    @property
-    def tolerance(self) -> float:
-        """How far [1/min] the surrogate may say a point's run is from the
-        current parameters before it is run again: ``Settings.tol_sigma`` times
-        the noise of a run on its own bed (:func:`run_noise`), at least
-        ``Settings.tol_floor_rpm``."""
-        s = self.settings
-        return s.tol_sigma * max(self.sigma_run, s.min_noise_rpm, s.tol_floor_rpm)
 
     def fit(self, recs):
         """The surrogate and the DEM noise from the runs *recs*."""
@@ -412,7 +382,7 @@ class State:
         return first is not None and retry is not None
 
     def needed(self, only_missing=False):
-        tol = self.tolerance
+        tol = self.settings.tol_sigma * self.sigma
         reqs = []
         for key in sorted(self.active):
             rec, drift = self.best_record(key)

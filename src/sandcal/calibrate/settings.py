@@ -20,27 +20,9 @@ RAD_PER_RPM = 2.0 * math.pi / 60.0
 #: seed. ``r3mm`` is not measured (five fills and runs of 32,000 spheres): its
 #: calibrations fall back to the runs' errors and seed replicates.
 BED_SCATTER_RPM = {"fast": 16.8, "smoke": 8.4}
-#: Bed-to-bed scatter where the sand barely touches the paddle (the free
-#: regime, 0 % and 7.5 kg; same tables) [1/min]: the floor of the search's
-#: tolerance (``Settings.tol_floor_rpm``). Every run of a search is on one bed,
-#: so a move of a point's predicted rpm smaller than the 95 % band of two beds
-#: even where the bed matters least is not worth a run; the contact regime's
-#: larger scatter (BED_SCATTER_RPM) weighs the fit instead. ``smoke``: its
-#: only measured value.
-BED_SCATTER_FREE_RPM = {"fast": 8.7, "smoke": 8.4}
 #: Degrees of freedom of a BED_SCATTER_RPM value: the 5 seeds of the point where
 #: the scatter was largest (``Settings.pool_noise`` weighs it by them).
 BED_SCATTER_DOF = 4
-
-
-def preset_noise(preset: str) -> dict:
-    """The measured noise settings of LAMMPS preset *preset*: ``bed_scatter_rpm``
-    (:data:`BED_SCATTER_RPM`) and ``tol_floor_rpm`` (:data:`BED_SCATTER_FREE_RPM`),
-    0 where not measured."""
-    return {
-        "bed_scatter_rpm": BED_SCATTER_RPM.get(preset, 0.0),
-        "tol_floor_rpm": BED_SCATTER_FREE_RPM.get(preset, 0.0),
-    }
 
 
 def omega(rpm):
@@ -61,12 +43,8 @@ class Settings:
         Upper bound of the CED search [J/m^3].
     tol_sigma : float
         A point is re-simulated when the parameters moved its predicted rpm by
-        more than ``tol_sigma`` times the noise of a run on its own bed (the
-        median of the runs' own standard errors; every run of the search is on
-        the same bed); the default 1.96*sqrt(2) is the 95 % band of the
-        difference of two runs that differ by noise only. The bed-to-bed
-        scatter of the contact regime weighs the fit but does not widen this
-        band; ``tol_floor_rpm`` is its floor.
+        more than ``tol_sigma`` times the DEM noise; the default 1.96*sqrt(2)
+        is the 95 % band of the difference of two runs that differ by noise only.
     min_noise_rpm : float
         Floor of the DEM noise estimate [1/min].
     min_target_se : float
@@ -79,10 +57,6 @@ class Settings:
         Seed replicates run to measure the DEM noise.
     seed : int
         Seed of the bed filling of every run (replicates use seed+1...).
-    tol_floor_rpm : float
-        Floor [1/min] of the noise that sets the tolerance
-        (:data:`BED_SCATTER_FREE_RPM` for the LAMMPS presets: the bed scatter
-        where the bed matters least). 0: the runs' own errors alone.
     bed_scatter_rpm : float
         Bed-to-bed scatter of the steady rpm [1/min] (:data:`BED_SCATTER_RPM`
         for the LAMMPS presets): the DEM noise is at least this.
@@ -152,7 +126,6 @@ class Settings:
     max_rounds: int = 4
     replicates: int = 1
     seed: int = 1
-    tol_floor_rpm: float = 0.0
     bed_scatter_rpm: float = 0.0
     robust_scale: float = 2.0
     bulk_density: dict = field(default_factory=dict)
