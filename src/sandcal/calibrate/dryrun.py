@@ -45,30 +45,36 @@ def plan(
             if ident_key in seen:  # a later phase re-runs a point only if it drifted
                 continue
             seen.add(ident_key)
-            ced = 0.0 if key[0] == 0 else 5000.0
-            prm = make_params(
-                key[1],
-                ced,
-                theta.period[key[2]],
-                theta.t_stall[key[2]],
-                settings.seed,
-                bulk_density=settings.bulk_for(key[0]),
-            )
-            exact = name.startswith("stage 2 explore")
-            rows.append(
-                {
-                    "phase": name,
-                    "moisture": key[0],
-                    "mass": key[1],
-                    "point": key[2],
-                    "params": prm,
-                    "exact": exact,
-                    "cached": exact and run_key(prm, ident) in cache,
-                    "cost_s": float(sim.estimate_cost(prm)),
-                }
-            )
+            row = _row(name, key, settings.seed, theta, sim, settings)
+            row["exact"] = name.startswith("stage 2 explore")
+            row["cached"] = row["exact"] and run_key(row["params"], ident) in cache
+            rows.append(row)
     rows += _verification_rows(problem, theta, sim, settings)
     return rows
+
+
+def _row(phase, key, seed, theta, sim, settings: Settings) -> dict:
+    """One planned simulation of target *key* (moisture, mass, point) at the
+    starting drive *theta*, bed *seed*: an estimate, not exact, not cached."""
+    moisture, mass, point = key
+    prm = make_params(
+        mass,
+        0.0 if moisture == 0 else 5000.0,
+        theta.period[point],
+        theta.t_stall[point],
+        seed,
+        bulk_density=settings.bulk_for(moisture),
+    )
+    return {
+        "phase": phase,
+        "moisture": moisture,
+        "mass": mass,
+        "point": point,
+        "params": prm,
+        "exact": False,
+        "cached": False,
+        "cost_s": float(sim.estimate_cost(prm)),
+    }
 
 
 def _verification_rows(problem, theta, sim, settings: Settings) -> list[dict]:
@@ -81,27 +87,10 @@ def _verification_rows(problem, theta, sim, settings: Settings) -> list[dict]:
                 continue
             free = problem.base.get(t.point, 0.0)
             beds = settings.verify_seeds if lo * free <= t.rpm <= hi * free else 1
+            key = (t.moisture, t.mass, t.point)
             for b in range(beds):
-                prm = make_params(
-                    t.mass,
-                    0.0 if t.moisture == 0 else 5000.0,
-                    theta.period[t.point],
-                    theta.t_stall[t.point],
-                    settings.seed + b,
-                    bulk_density=settings.bulk_for(t.moisture),
-                )
-                rows.append(
-                    {
-                        "phase": f"verify {rnd}" if b == 0 else f"verify {rnd} bed {b + 1}",
-                        "moisture": t.moisture,
-                        "mass": t.mass,
-                        "point": t.point,
-                        "params": prm,
-                        "exact": False,
-                        "cached": False,
-                        "cost_s": float(sim.estimate_cost(prm)),
-                    }
-                )
+                phase = f"verify {rnd}" if b == 0 else f"verify {rnd} bed {b + 1}"
+                rows.append(_row(phase, key, settings.seed + b, theta, sim, settings))
     return rows
 
 
