@@ -8,7 +8,8 @@
     .venv/bin/python benchmarks/bench_fidelity.py --presets fast --seeds 1,2,3,4,5 \\
         --points 0:7.5,0:10,0:12.5 --drive 0.1903,2.587 --json scatter.json
 
-A point is ``moisture:mass``; its CED comes from ``--ced`` (default the
+Each run's line also gives its settled bed's height (``2 <z>``, as
+``bench_packing.py``). A point is ``moisture:mass``; its CED comes from ``--ced`` (default the
 study's Table 8: 0 / 5000 / 9000 J/m^3 at 0 / 2 / 4 %) and its bulk density
 from ``labdata/bulk_density.csv``. Runs go ``--workers`` at a time, one MPI
 rank each. Prints one line per run (rpm ± its standard error, sand torque,
@@ -27,6 +28,7 @@ from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
+from bench_packing import bed_positions, packing  # the sibling script (benchmarks/)
 
 from sandcal.dem import Simulator
 from sandcal.io.labdata import read_bulk_density
@@ -70,6 +72,10 @@ def main() -> int:
     def one(job):
         preset, mo, sim, p = job
         res = sim(p)
+        bed = sim._bed_path(p)
+        height = math.nan
+        if bed.exists():  # the settled bed's height 2 <z> (bench_packing.py)
+            height, _ = packing(*bed_positions(bed), sim.cfg["drum"]["diameter"] / 2)
         row = {
             "preset": preset,
             "moisture": mo,
@@ -86,6 +92,7 @@ def main() -> int:
             "sand_torque": res.sand_torque,
             "t_end": res.extra.get("t_end"),
             "n_sand": res.extra.get("n_sand"),
+            "bed_height_mm": 1e3 * height,
             "wall_s": res.wall_s,
             "lammps_wall_s": res.extra.get("lammps_wall_s"),
             "reason": res.reason,
@@ -94,7 +101,8 @@ def main() -> int:
             f"{preset:6s} {mo:3g} % {p.mass:5g} kg seed {p.seed}: "
             f"{res.rpm:7.1f} ± {res.rpm_se:4.1f} rpm"
             f" (steady {res.steady}), sand torque {res.sand_torque:.3f} N m, "
-            f"{row['n_sand']} spheres, t_end {row['t_end']}, wall {res.wall_s:.0f} s {res.reason}",
+            f"{row['n_sand']} spheres, bed {row['bed_height_mm']:.1f} mm, "
+            f"t_end {row['t_end']}, wall {res.wall_s:.0f} s {res.reason}",
             flush=True,
         )
         return row

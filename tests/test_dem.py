@@ -54,15 +54,17 @@ def test_no_sand_spin_up_follows_the_analytic_solution(tmp_path, beds):
     assert net[i] == pytest.approx(sim.inertia * w_inf / tau * math.exp(-t[i] / tau), rel=0.01)
 
 
-def _two_spheres(tmp_path, ced: float, gap: float, cohesive: bool | None = None) -> float:
+def _two_spheres(
+    tmp_path, ced: float, gap: float, cohesive: bool | None = None, reach: float = 0.0
+) -> float:
     """x force on sphere 2 of two sand spheres whose surfaces are *gap* apart (<0: overlap).
 
     ``cohesive=None``: the contact deck a run at *ced* gets (plain granular at
-    CED = 0); True forces the SJKR2 table in."""
+    CED = 0); True forces the SJKR2 table in. *reach*: ``sand.cohesion_reach``."""
     cfg = cf.resolve("smoke")
     r = cfg["sand"]["radius"]
     tmp_path.mkdir(parents=True, exist_ok=True)
-    sim = Simulator("smoke", workdir=tmp_path)
+    sim = Simulator("smoke", workdir=tmp_path, config={"sand": {"cohesion_reach": reach}})
     values = sim._common_values(ced, 1e-5)
     if cohesive is None:
         sim._write_contact(tmp_path, ced)
@@ -118,6 +120,28 @@ def test_two_spheres_hertz_and_sjkr2_cohesion(tmp_path):
     assert not any("table" in line for line in dry if not line.startswith("#"))
     assert not (tmp_path / "a" / "cohesion.table").exists()
     assert _two_spheres(tmp_path / "d", 0.0, -delta, cohesive=True) == f0
+
+
+def test_cohesion_with_a_reach_acts_before_contact(tmp_path):
+    """``sand.cohesion_reach``: the SJKR2 law with the overlap counted from a
+    separation s_c = reach * R, so two spheres a gap g < s_c apart pull with
+    CED' 2 pi R (s_c - g), in contact with CED' 2 pi R (s_c + delta) on top of
+    Hertz, and not at all beyond s_c."""
+    cfg = cf.resolve("smoke")
+    r, reach, ced = cfg["sand"]["radius"], 0.05, 9000.0
+    s_c = reach * r  # R = 2 r r / 2r = r for equal spheres
+    coh = ced * cf.cohesion_scale(cfg) * 2 * math.pi * r
+    gap = 0.4 * s_c
+    assert _two_spheres(tmp_path / "a", ced, gap, reach=reach) == pytest.approx(
+        -coh * (s_c - gap), rel=1e-5
+    )
+    assert _two_spheres(tmp_path / "b", ced, 1.2 * s_c, reach=reach) == 0.0
+    delta = 1e-4
+    hertz = _two_spheres(tmp_path / "c", 0.0, -delta, reach=reach)
+    both = _two_spheres(tmp_path / "d", ced, -delta, reach=reach)
+    assert hertz - both == pytest.approx(coh * (s_c + delta), rel=1e-5)
+    # without a reach the same gap feels nothing (SJKR2)
+    assert _two_spheres(tmp_path / "e", ced, gap) == 0.0
 
 
 @pytest.mark.slow

@@ -165,6 +165,20 @@ def test_cohesion_table_is_sjkr2():
     assert np.allclose(f, -9000 * 2 * np.pi * 0.003 * (0.006 - r))
 
 
+def test_cohesion_table_with_a_reach_counts_the_overlap_from_the_rupture_distance():
+    plain = cohesion_table(9000.0, 0.003, 0.003, n=11)
+    assert cohesion_table(9000.0, 0.003, 0.003, n=11, reach=0.0) == plain
+    text = cohesion_table(9000.0, 0.003, 0.003, n=11, reach=0.1)
+    rows = np.array([[float(v) for v in ln.split()] for ln in text.splitlines()[7:]])
+    r, e, f = rows[:, 1], rows[:, 2], rows[:, 3]
+    s_c = 0.1 * 0.003
+    assert r[-1] == pytest.approx(0.006 + s_c) and f[-1] == 0.0
+    assert np.allclose(f, -9000 * 2 * np.pi * 0.003 * (0.006 + s_c - r))
+    assert np.allclose(e, -9000 * np.pi * 0.003 * (0.006 + s_c - r) ** 2)
+    with pytest.raises(ValueError, match="reach"):
+        cohesion_table(9000.0, 0.003, 0.003, reach=-0.1)
+
+
 def test_bad_config_is_an_input_error():
     with pytest.raises(InputError, match="unknown configuration key 'sand.radiuss'"):
         resolve("fast", {"sand": {"radiuss": 0.003}})
@@ -174,6 +188,8 @@ def test_bad_config_is_an_input_error():
         resolve("fast", {"sand": {"radius": -1.0}})
     with pytest.raises(InputError, match="'numerics.neighbor' must be"):
         resolve("fast", {"numerics": {"neighbor": "nsq"}})
+    with pytest.raises(InputError, match="'sand.cohesion_reach' must be in"):
+        resolve("fast", {"sand": {"cohesion_reach": -0.1}})
 
 
 def test_config_file(tmp_path):

@@ -129,6 +129,10 @@ def _validate(cfg: dict) -> None:
     for sec, key in positive:
         if not cfg[sec][key] > 0:
             raise InputError(f"'{sec}.{key}' must be positive", value=cfg[sec][key])
+    if not 0 <= cfg["sand"]["cohesion_reach"] <= 0.5:
+        raise InputError(
+            "'sand.cohesion_reach' must be in [0, 0.5]", value=cfg["sand"]["cohesion_reach"]
+        )
     if cfg["sand"]["bulk_density"] < 0:
         raise InputError("'sand.bulk_density' must be >= 0", value=cfg["sand"]["bulk_density"])
     if not 0 < cfg["sand"]["restitution"] <= 1:

@@ -219,22 +219,34 @@ def neighbor_block(style: str) -> str:
     )
 
 
-def contact_deck(radius: float, cohesive: bool, neighbor: str) -> str:
+def contact_deck(radius: float, cohesive: bool, neighbor: str, reach: float = 0.0) -> str:
     """``contact.in`` for sand spheres of *radius* [m]: the contact model, the
     SJKR2 table where *cohesive* (its file is ``cohesion.table``, see
-    :func:`cohesion_table`) and the neighbour lists in style *neighbor*."""
-    blocks = pair_blocks("cohesion.table", 2 * radius, cohesive=cohesive)
+    :func:`cohesion_table`) and the neighbour lists in style *neighbor*.
+    *reach* (``sand.cohesion_reach``) extends the table's cutoff past contact
+    by ``reach * radius``."""
+    blocks = pair_blocks("cohesion.table", (2 + reach) * radius, cohesive=cohesive)
     blocks["neighbor"] = neighbor_block(neighbor)
     return render("contact.in", **blocks)
 
 
-def cohesion_table(ced: float, r_i: float, r_j: float, n: int = 2000, inner: float = 0.5) -> str:
+def cohesion_table(
+    ced: float, r_i: float, r_j: float, n: int = 2000, inner: float = 0.5, reach: float = 0.0
+) -> str:
     """``pair_style table`` file of SJKR2 cohesion between spheres r_i, r_j.
 
-    ``F(r) = -CED * 2 pi * (2 r_i r_j / (r_i + r_j)) * (r_i + r_j - r)`` (attractive,
-    LAMMPS sign convention: positive repels) and ``E(r) = -CED pi R (r_i + r_j - r)^2``
-    for ``inner (r_i + r_j) <= r <= r_i + r_j``; zero beyond contact. The force
-    is linear in r, so the table's linear interpolation is exact.
+    ``F(r) = -CED * 2 pi * R * (r_i + r_j - r)`` with ``R = 2 r_i r_j / (r_i + r_j)``
+    (attractive, LAMMPS sign convention: positive repels) and ``E(r) = -CED pi R
+    (r_i + r_j - r)^2`` for ``inner (r_i + r_j) <= r <= r_i + r_j``; zero beyond
+    contact. The force is linear in r, so the table's linear interpolation is exact.
+
+    *reach* > 0 (``sand.cohesion_reach``, not the study's model) lets the
+    cohesion act before contact, as a liquid bridge does up to its rupture
+    distance ``s_c = reach * R``: the same linear law with the overlap counted
+    from ``r_i + r_j + s_c``, ``F(r) = -CED 2 pi R (r_i + r_j + s_c - r)`` for
+    ``r <= r_i + r_j + s_c``, so at contact the spheres already pull with
+    ``CED 2 pi R s_c`` and the force falls to zero at the rupture distance.
+    ``reach = 0`` is SJKR2 exactly (the same table to the byte).
 
     Parameters
     ----------
@@ -247,18 +259,28 @@ def cohesion_table(ced: float, r_i: float, r_j: float, n: int = 2000, inner: flo
     inner : float
         Inner cutoff as a fraction of the contact distance.
     """
+    if reach < 0:
+        raise ValueError(f"cohesion reach must be >= 0, not {reach}")
     rc = r_i + r_j
     reff = 2.0 * r_i * r_j / rc
-    r = np.linspace(inner * rc, rc, n)
-    delta = rc - r
+    r_end = rc + reach * reff
+    r = np.linspace(inner * rc, r_end, n)
+    delta = r_end - r
     force = -ced * 2.0 * math.pi * reff * delta
     energy = -ced * math.pi * reff * delta**2
     lines = [
         "# SJKR2 cohesion (LIGGGHTS cohesion_model_sjkr2): F = -CED 2 pi R delta",
         f"# CED = {ced:.10g} J/m^3, r_i = {r_i:.10g} m, r_j = {r_j:.10g} m, R = {reff:.10g} m",
+    ]
+    if reach > 0:
+        lines.append(
+            f"# reach {reach:.10g} R: delta counted from r = {r_end:.10g} m "
+            "(acts before contact, sand.cohesion_reach)"
+        )
+    lines += [
         "",
         "SJKR2",
-        f"N {n} R {_fmt(r[0])} {_fmt(rc)}",
+        f"N {n} R {_fmt(r[0])} {_fmt(r_end)}",
         "",
     ]
     lines += [f"{i + 1} {r[i]:.12e} {energy[i]:.12e} {force[i]:.12e}" for i in range(n)]

@@ -180,11 +180,12 @@ class Simulator(Beds):
 
     def _write_contact(self, folder: Path, ced: float) -> None:
         """``contact.in`` (and ``cohesion.table`` where the sand is cohesive)."""
-        r = self.cfg["sand"]["radius"]
-        text = deck.contact_deck(r, ced > 0, self.cfg["numerics"]["neighbor"])
+        r, reach = self.cfg["sand"]["radius"], self.cfg["sand"]["cohesion_reach"]
+        text = deck.contact_deck(r, ced > 0, self.cfg["numerics"]["neighbor"], reach)
         write_text_atomic(folder / "contact.in", text)
         if ced > 0:
-            write_text_atomic(folder / "cohesion.table", deck.cohesion_table(1.0, r, r))
+            table = deck.cohesion_table(1.0, r, r, reach=reach)
+            write_text_atomic(folder / "cohesion.table", table)
 
     # --- one run ---------------------------------------------------------------
     def run_values(self, params: SimParams) -> dict:
