@@ -177,10 +177,38 @@ class CalibrationOutput:
 CALIBRATION_CONFIG = {"numerics": {"image_final": True}}
 
 
-def simulator(kind: str = "dem", processed: PathLike = "processed", *, preset="fast", mpi_ranks=1):
+def model_config(path: PathLike | None, preset: str = "fast", base: dict | None = None) -> dict:
+    """The DEM settings of the TOML file *path* (keys of ``sandcal/dem/defaults.toml``)
+    with *base* (default :data:`CALIBRATION_CONFIG`) on top; ``None``: *base* alone.
+    A bad file, key or value is an ``InputError`` naming the file."""
+    import tomllib
+
+    from .dem import config as cf
+    from .errors import InputError
+
+    base = CALIBRATION_CONFIG if base is None else base
+    if path is None:
+        return base
+    try:  # the checks, with the file named in the message
+        cf.resolve(preset, path)
+    except InputError as exc:
+        if exc.file is not None:
+            raise
+        raise InputError(exc.message, file=path, value=exc.value) from None
+    user = tomllib.loads(Path(path).read_text())
+    merged = dict(user)
+    for section, values in base.items():
+        merged[section] = {**user.get(section, {}), **values}
+    return merged
+
+
+def simulator(
+    kind="dem", processed="processed", *, preset="fast", mpi_ranks=1, model_config_file=None
+):
     """The simulator of a calibration: ``"dem"`` (LAMMPS, its run folders under
-    ``<processed>/cache/dem``, with :data:`CALIBRATION_CONFIG`) or ``"standin"``
-    (the analytic stand-in)."""
+    ``<processed>/cache/dem``, with :data:`CALIBRATION_CONFIG` over the settings
+    of *model_config_file*, see :func:`model_config`) or ``"standin"`` (the
+    analytic stand-in)."""
     if kind == "standin":
         from .standin import StandIn
 
@@ -189,7 +217,7 @@ def simulator(kind: str = "dem", processed: PathLike = "processed", *, preset="f
 
     return Simulator(
         preset=preset,
-        config=CALIBRATION_CONFIG,
+        config=model_config(model_config_file, preset),
         mpi_ranks=mpi_ranks,
         workdir=Path(processed) / "cache" / "dem",
     )
@@ -212,6 +240,7 @@ def _calibration_inputs(
     staged=False,
     verify_rounds=0,
     verify_seeds=1,
+    model_config_file=None,
 ):
     """The simulator, its kind (or None), the targets and the settings of a calibration."""
     from .calibrate import Settings
@@ -221,7 +250,9 @@ def _calibration_inputs(
 
     kind = sim if isinstance(sim, str) else None
     if kind is not None:
-        sim = simulator(kind, processed, preset=preset, mpi_ranks=mpi_ranks)
+        sim = simulator(
+            kind, processed, preset=preset, mpi_ranks=mpi_ranks, model_config_file=model_config_file
+        )
     trend = open_trendlines(Path(trendlines) if trendlines else processed / TRENDLINES)
     guess = t_stall_guess or getattr(sim, "t_stall_guess", None) or 5.0
     targets = calibration_targets(trend, list(points))
@@ -275,6 +306,7 @@ def calibrate(
     figures: bool = True,
     coarse_preset: str | None = None,
     fine_runs: int = 15,
+    model_config_file: PathLike | None = None,
 ) -> CalibrationOutput:
     """Calibrate against ``<processed>/trendlines.nc`` (or *trendlines*).
 
@@ -292,7 +324,10 @@ def calibrate(
     the result. With *coarse_preset* (multi-fidelity, :mod:`sandcal.calibrate.multifidelity`)
     a calibration with that preset runs first (from the cache where it has run
     before; written to ``calibration_<coarse_preset>.nc``), and at most
-    *fine_runs* runs of *preset* correct it. Writes ``calibration.nc``,
+    *fine_runs* runs of *preset* correct it. *model_config_file* is a TOML
+    file of DEM settings over the preset's (:func:`model_config`), for every
+    preset of the calibration; it is part of every run's cache key, and its
+    text is kept in ``calibration.nc``. Writes ``calibration.nc``,
     ``model_vs_experiment.csv`` and the calibration figures under ``figures/``
     (unless *figures* is false).
     """
@@ -311,6 +346,7 @@ def calibrate(
         staged=staged,
         verify_rounds=verify_rounds,
         verify_seeds=verify_seeds,
+        model_config_file=model_config_file,
     )
     sim, kind, targets, settings = _calibration_inputs(
         processed, sim, points=points, moistures=moistures, preset=preset, **inputs
@@ -331,9 +367,12 @@ def calibrate(
     opts = {"points": ",".join(f"{p:g}" for p in points), "preset": preset}
     opts |= {"coarse_preset": coarse_preset}
     opts |= {"simulator": kind, "workers": workers, "mpi_ranks": mpi_ranks}
+    opts |= {"model_config": model_config_file}
     ds.attrs["command"] = "sandcal calibrate " + " ".join(
         f"--{k.replace('_', '-')} {v}" for k, v in opts.items() if v is not None
     )
+    if model_config_file is not None:
+        ds.attrs["model_config"] = Path(model_config_file).read_text()
     out = CalibrationOutput(
         ds,
         write_calibration(ds, processed / CALIBRATION),
@@ -462,8 +501,12 @@ def simulate(
     dump_every: int | None = None,
     image_every: int = 0,
     mpi_ranks: int = 1,
+    model_config_file: PathLike | None = None,
 ):
     """One LAMMPS run at *moisture* [%], *mass* [kg] and *pressure* [kPa], to look at.
+
+    *model_config_file*: DEM settings over the preset's, as for
+    :func:`calibrate` (:func:`model_config`).
 
     The drive and the CED not given by hand come from ``<processed>/calibration.nc``
     (:func:`sandcal.single.conditions` says how); the run and its bed live in
@@ -509,6 +552,7 @@ def simulate(
         dump_every=dump_every,
         image_every=image_every,
         mpi_ranks=mpi_ranks,
+        config=model_config(model_config_file, preset, base={}),
     )
 
 

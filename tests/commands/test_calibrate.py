@@ -156,3 +156,46 @@ def test_interrupted_run_is_exit_130_and_the_next_call_runs_it(fake_fit, capsys,
     assert json.loads(ds.attrs["failed_runs"]) == []
     assert ds.attrs["n_simulations_cached"] == n_cached
     ds.close()
+
+
+def test_model_config_file_reaches_every_run(tmp_path):
+    """``--model-config``: the file's DEM settings over the preset's, the
+    calibration's own (a snapshot per run) on top, and a different cache key."""
+    from sandcal import pipeline
+    from sandcal.dem import config as cf
+
+    f = tmp_path / "my_sand.toml"
+    f.write_text(
+        "[sand]\nfriction = 0.45\ncohesion_reach = 0.05\n[numerics]\nimage_final = false\n"
+    )
+    sim = pipeline.simulator("dem", tmp_path, preset="smoke", model_config_file=f)
+    assert sim.cfg["sand"]["friction"] == 0.45
+    assert sim.cfg["sand"]["cohesion_reach"] == 0.05
+    assert sim.cfg["sand"]["radius"] == cf.resolve("smoke")["sand"]["radius"]  # the preset's
+    assert sim.cfg["numerics"]["image_final"] is True  # the calibration's setting wins
+    plain = pipeline.simulator("dem", tmp_path, preset="smoke")
+    assert plain.cfg["sand"]["friction"] == cf.resolve("smoke")["sand"]["friction"]
+    assert cf.config_hash(sim.cfg) != cf.config_hash(plain.cfg)
+    # sandcal simulate takes the file as it is
+    assert pipeline.model_config(f, "smoke", base={})["numerics"] == {"image_final": False}
+    assert pipeline.model_config(None, "smoke", base={}) == {}
+
+
+@pytest.mark.parametrize(
+    "text, message",
+    [
+        ("[sand]\nfrictionn = 0.4\n", "unknown configuration key 'sand.frictionn'"),
+        ("[sand\n", "not valid TOML"),
+        ("[sand]\ncohesion_reach = -1.0\n", "'sand.cohesion_reach' must be in"),
+        (None, "configuration file not found"),
+    ],
+)
+def test_bad_model_config_is_exit_2_naming_the_file(fake_fit, tmp_path, capsys, text, message):
+    f = tmp_path / "bad.toml"
+    if text is not None:
+        f.write_text(text)
+    argv = ["calibrate", "--processed", str(fake_fit), "--model-config", str(f), "--dry-run"]
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert message in err and "bad.toml" in err
+    assert "Traceback" not in err

@@ -28,6 +28,7 @@ def add_arguments(p):
         help="trendlines file (default DIR/trendlines.nc)",
     )
     options.add_calibration(p, workers=1, workers_help="simulations run side by side (default 1)")
+    options.add_model_config(p)
     p.add_argument(
         "--moistures",
         default=None,
@@ -171,6 +172,7 @@ def run(args) -> int:
         staged=args.staged,
         verify_rounds=args.verify_rounds,
         verify_seeds=args.verify_seeds,
+        model_config_file=args.model_config,
     )
     if args.dry_run:
         rows = pipeline.calibration_plan(args.processed, args.simulator, **kw)

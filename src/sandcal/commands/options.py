@@ -35,6 +35,18 @@ def add_preset(p):
     )
 
 
+def add_model_config(p):
+    """``--model-config FILE``: DEM settings over the preset's."""
+    p.add_argument(
+        "--model-config",
+        default=None,
+        metavar="FILE",
+        help="TOML file of DEM model settings over the preset's (the keys of "
+        "sandcal/dem/defaults.toml, e.g. '[sand]' 'friction = 0.45'; docs/model.md); "
+        "part of every run's cache key",
+    )
+
+
 def add_simulator(p):
     """``--simulator``: LAMMPS or the analytic stand-in."""
     p.add_argument(

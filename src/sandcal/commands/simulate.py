@@ -30,6 +30,7 @@ def add_arguments(p):
         "(not needed with --period and --t-stall)",
     )
     options.add_preset(p)
+    options.add_model_config(p)
     p.add_argument(
         "--processed",
         default="processed",
@@ -98,6 +99,7 @@ def run(args) -> int:
         dump_every=args.dump_every,
         image_every=args.image_every,
         mpi_ranks=args.mpi_ranks,
+        model_config_file=args.model_config,
     )
     show(done, args.preset)
     return 0 if done.result.ok else 1
