@@ -17,7 +17,14 @@ from sandcal.dem.config import (
     timestep,
 )
 from sandcal.dem.deck import cohesion_table
-from sandcal.dem.steady import SteadyRule, batch_means, steady_state, window_test
+from sandcal.dem.steady import (
+    SteadyRule,
+    autocorrelation_time,
+    batch_means,
+    correlation_check,
+    steady_state,
+    window_test,
+)
 from sandcal.errors import InputError
 
 RULE = SteadyRule(t_discard=0.4, batch=0.05, window=4, k=2.0, rtol=0.0, atol=0.0)
@@ -155,6 +162,40 @@ def test_impeller_geometry_and_inertia():
     rho = impeller_density(sph, 8.27e-4)
     vol = 4 / 3 * np.pi * r**3
     assert np.sum(rho * vol * (x**2 + y**2 + 0.4 * r**2)) == pytest.approx(8.27e-4)
+
+
+def _ar1(phi: float, n: int, seed: int = 0) -> np.ndarray:
+    """AR(1) noise y_i = phi y_(i-1) + e_i with unit innovations."""
+    from scipy.signal import lfilter
+
+    return lfilter([1.0], [1.0, -phi], np.random.default_rng(seed).standard_normal(n))
+
+
+@pytest.mark.parametrize("phi", [0.0, 0.5, 0.8, 0.9])
+def test_autocorrelation_time_of_ar1_noise_is_its_formula(phi):
+    # tau = dt (1 + 2 sum_k phi^k) = dt (1 + phi) / (1 - phi)
+    dt = 0.002
+    tau = autocorrelation_time(_ar1(phi, 100_000, seed=3), dt)
+    assert tau == pytest.approx(dt * (1 + phi) / (1 - phi), rel=0.08)
+    assert np.isnan(autocorrelation_time(np.full(100, 7.0), dt))
+    assert np.isnan(autocorrelation_time(np.arange(10.0), dt))
+
+
+def test_correlation_check_gives_the_standard_error_of_the_window_mean():
+    """Over the last 2W batches, the autocorrelation time gives the standard
+    error of their mean: for AR(1) noise sd_e / (1 - phi) / sqrt(N) (the
+    long-run standard deviation over the samples of the window)."""
+    phi, dt = 0.8, 0.002
+    rule = SteadyRule(t_discard=0.0, batch=4.0, window=4)
+    t = np.arange(1, 20_001) * dt  # 40 s: 10 batches, the last 8 used
+    y = 100.0 + _ar1(phi, t.size, seed=5)
+    tau, se = correlation_check(t, y, rule)
+    n = np.sum(t > t[-1] - 2 * rule.window * rule.batch)
+    assert n == 16_000
+    assert tau == pytest.approx(dt * (1 + phi) / (1 - phi), rel=0.1)
+    assert se == pytest.approx(1.0 / (1 - phi) / np.sqrt(n), rel=0.1)
+    # fewer samples than a batch after the transient: nothing to say
+    assert all(np.isnan(correlation_check(t[:10], y[:10], rule)))
 
 
 def test_cohesion_table_is_sjkr2():

@@ -19,7 +19,7 @@ import xarray as xr
 from ..seam import SimResult
 from . import engine
 from .stages import Span
-from .steady import SteadyRule, mser_truncation, steady_state, window_stats
+from .steady import SteadyRule, correlation_check, mser_truncation, steady_state, window_stats
 
 SERIES_VARS = {
     # column in series.dat -> (netCDF name, units, long_name)
@@ -108,6 +108,7 @@ def stage_result(ds: xr.Dataset, rule: SteadyRule, span: Span, base: dict) -> Si
         }
     )
     extra = dict(base.pop("extra", {}))
+    tau, se_tau = correlation_check(t, ds["rpm"].values, rule)
     extra.update(
         {
             "motor_torque_se": torque["motor_torque"][1],
@@ -115,6 +116,8 @@ def stage_result(ds: xr.Dataset, rule: SteadyRule, span: Span, base: dict) -> Si
             "window_difference": ss.difference,
             "window_tolerance": ss.tolerance,
             "transient_s": mser_truncation(t, ds["rpm"].values, rule.batch),
+            "rpm_tau_s": tau,
+            "rpm_se_tau": se_tau,
         }
     )
     return SimResult(

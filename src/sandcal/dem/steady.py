@@ -55,6 +55,16 @@ forgotten. Each result also reports, as a diagnostic, the start-up transient
 that an MSER truncation finds on its batch means (:func:`mser_truncation`,
 ``extra["transient_s"]``); it does not enter the rule, which must stay the
 one LAMMPS applies to stop the run.
+
+Batch length and correlation
+----------------------------
+Batch means give honest standard errors only if a batch is long against the
+correlation time of the fluctuations. Each result therefore also reports the
+integrated autocorrelation time of the rpm over the batches of its steady
+speed (:func:`autocorrelation_time`, ``extra["rpm_tau_s"]``) and the standard
+error that time gives (``extra["rpm_se_tau"]``). These are diagnostics, to
+check ``steady.batch`` against (``benchmarks/bench_autocorrelation.py``); the
+rule itself is unchanged.
 """
 
 from __future__ import annotations
@@ -207,6 +217,50 @@ def mser_truncation(t: np.ndarray, y: np.ndarray, batch: float) -> float:
         if stat < best:
             best, d_best = stat, d
     return float(d_best * batch)
+
+
+def autocorrelation_time(y: np.ndarray, dt: float, c: float = 5.0) -> float:
+    """Integrated autocorrelation time of evenly spaced samples *y* [s] (a diagnostic).
+
+    ``tau = dt (1 + 2 sum_{k=1..M} rho_k)``, with the autocorrelations rho_k
+    from ``statsmodels`` and Sokal's window: the smallest M with
+    M >= c tau(M) / dt. The mean of N samples then has the standard error
+    ``s sqrt(tau / (N dt))``; batch means are
+    nearly independent when the batch is several tau long. For AR(1) noise
+    with coefficient phi, tau = dt (1 + phi) / (1 - phi). NaN with fewer than
+    16 samples or no variance.
+    """
+    from statsmodels.tsa.stattools import acf
+
+    y = np.asarray(y, float)
+    y = y[np.isfinite(y)]
+    if y.size < 16 or not np.ptp(y) > 0:
+        return float("nan")
+    rho = acf(y, nlags=y.size - 1, fft=True)
+    taus = 1.0 + 2.0 * np.cumsum(rho[1:])  # tau(M) / dt for M = 1, 2, ...
+    m = np.arange(1, taus.size + 1)
+    ok = m >= c * taus
+    tau = taus[np.argmax(ok)] if ok.any() else taus[-1]  # else too short: a rough value
+    return float(tau * dt) if tau > 0 else float("nan")
+
+
+def correlation_check(t: np.ndarray, y: np.ndarray, rule: SteadyRule) -> tuple[float, float]:
+    """The autocorrelation time of *y* over the batches of the steady speed (the
+    last ``2W``) [s], and the standard error of their mean that it gives,
+    ``sd sqrt(tau / T)`` (the batch-means error's cross-check)."""
+    t, y = np.asarray(t, float), np.asarray(y, float)
+    n = int(np.floor((t[-1] - rule.t_start) / rule.batch + 1e-9)) if t.size else 0
+    if n < 1:
+        return float("nan"), float("nan")
+    lo = rule.t_start + max(0, n - 2 * rule.window) * rule.batch
+    hi = rule.t_start + n * rule.batch
+    sel = (t > lo + 1e-12) & (t <= hi + 1e-12)
+    if sel.sum() < 16:
+        return float("nan"), float("nan")
+    dt = float(np.median(np.diff(t[sel])))
+    tau = autocorrelation_time(y[sel], dt)
+    se = float(np.std(y[sel], ddof=1) * np.sqrt(tau / (sel.sum() * dt)))
+    return tau, se
 
 
 def window_stats(t: np.ndarray, y: np.ndarray, rule: SteadyRule) -> tuple[float, float]:
