@@ -196,10 +196,7 @@ def model_config(path: PathLike | None, preset: str = "fast", base: dict | None 
             raise
         raise InputError(exc.message, file=path, value=exc.value) from None
     user = tomllib.loads(Path(path).read_text())
-    merged = dict(user)
-    for section, values in base.items():
-        merged[section] = {**user.get(section, {}), **values}
-    return merged
+    return user | {sec: {**user.get(sec, {}), **values} for sec, values in base.items()}
 
 
 def simulator(
@@ -245,10 +242,13 @@ def _calibration_inputs(
     """The simulator, its kind (or None), the targets and the settings of a calibration."""
     from .calibrate import Settings
     from .calibrate.settings import BED_SCATTER_RPM
+    from .errors import InputError
     from .fit import calibration_targets
     from .io.trendlines import open_trendlines
 
     kind = sim if isinstance(sim, str) else None
+    if model_config_file is not None and kind != "dem":
+        raise InputError("--model-config sets the DEM model; it needs --simulator dem", value=kind)
     if kind is not None:
         sim = simulator(
             kind, processed, preset=preset, mpi_ranks=mpi_ranks, model_config_file=model_config_file

@@ -199,3 +199,11 @@ def test_bad_model_config_is_exit_2_naming_the_file(fake_fit, tmp_path, capsys, 
     err = capsys.readouterr().err
     assert message in err and "bad.toml" in err
     assert "Traceback" not in err
+
+
+def test_model_config_with_the_stand_in_is_exit_2(fake_fit, tmp_path, capsys):
+    f = tmp_path / "my.toml"
+    f.write_text("[sand]\nfriction = 0.45\n")
+    argv = ["calibrate", "--processed", str(fake_fit), "--simulator", "standin"]
+    assert main([*argv, "--model-config", str(f), "--dry-run"]) == 2
+    assert "needs --simulator dem" in capsys.readouterr().err
