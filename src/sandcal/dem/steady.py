@@ -225,10 +225,10 @@ def autocorrelation_time(y: np.ndarray, dt: float, c: float = 5.0) -> float:
     ``tau = dt (1 + 2 sum_{k=1..M} rho_k)``, with the autocorrelations rho_k
     from ``statsmodels`` and Sokal's window: the smallest M with
     M >= c tau(M) / dt. The mean of N samples then has the standard error
-    ``s sqrt(tau / (N dt))``; batch means are
-    nearly independent when the batch is several tau long. For AR(1) noise
-    with coefficient phi, tau = dt (1 + phi) / (1 - phi). NaN with fewer than
-    16 samples or no variance.
+    ``s sqrt(tau / (N dt))``; batch means are nearly independent when the
+    batch is several tau long. For AR(1) noise with coefficient phi,
+    tau = dt (1 + phi) / (1 - phi). NaN with fewer than 16 samples or no
+    variance.
     """
     from statsmodels.tsa.stattools import acf
 
