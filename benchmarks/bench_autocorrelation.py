@@ -43,11 +43,11 @@ def one(path: Path, rule: SteadyRule) -> dict | None:
         t, rpm = ds["time"].values, ds["rpm"].values
     ss = steady_state(t, rpm, rule)
     tau, se_tau = correlation_check(t, rpm, rule)
+    if not math.isfinite(tau) or abs(ss.mean) < 1.0:  # stalled: no fluctuation to speak of
+        return None
     b = batch_means(t, rpm, rule.t_start, rule.batch)[-2 * rule.window :]
     d = b - b.mean()
     lag1 = float(np.sum(d[1:] * d[:-1]) / np.sum(d * d)) if b.size > 2 and d.any() else math.nan
-    if not math.isfinite(tau) or abs(ss.mean) < 1.0:  # stalled: no fluctuation to speak of
-        return None
     return {
         "run": path.parent.name,
         "rpm": ss.mean,

@@ -224,10 +224,19 @@ def contact_deck(radius: float, cohesive: bool, neighbor: str, reach: float = 0.
     SJKR2 table where *cohesive* (its file is ``cohesion.table``, see
     :func:`cohesion_table`) and the neighbour lists in style *neighbor*.
     *reach* (``sand.cohesion_reach``) extends the table's cutoff past contact
-    by ``reach * radius``."""
-    blocks = pair_blocks("cohesion.table", (2 + reach) * radius, cohesive=cohesive)
+    (:func:`cohesion_cutoff`)."""
+    cutoff = cohesion_cutoff(radius, radius, reach)
+    blocks = pair_blocks("cohesion.table", cutoff, cohesive=cohesive)
     blocks["neighbor"] = neighbor_block(neighbor)
     return render("contact.in", **blocks)
+
+
+def cohesion_cutoff(r_i: float, r_j: float, reach: float = 0.0) -> float:
+    """Where the cohesion between spheres r_i, r_j ends [m]: at contact,
+    ``r_i + r_j``, plus the rupture distance ``reach * R`` with
+    ``R = 2 r_i r_j / (r_i + r_j)`` (the end of the table and the pair cutoff)."""
+    rc = r_i + r_j
+    return rc + reach * (2.0 * r_i * r_j / rc)
 
 
 def cohesion_table(
@@ -263,7 +272,7 @@ def cohesion_table(
         raise ValueError(f"cohesion reach must be >= 0, not {reach}")
     rc = r_i + r_j
     reff = 2.0 * r_i * r_j / rc
-    r_end = rc + reach * reff
+    r_end = cohesion_cutoff(r_i, r_j, reach)
     r = np.linspace(inner * rc, r_end, n)
     delta = r_end - r
     force = -ced * 2.0 * math.pi * reff * delta
