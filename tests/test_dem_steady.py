@@ -231,6 +231,10 @@ def test_bad_config_is_an_input_error():
         resolve("fast", {"numerics": {"neighbor": "nsq"}})
     with pytest.raises(InputError, match="'sand.cohesion_reach' must be in"):
         resolve("fast", {"sand": {"cohesion_reach": -0.1}})
+    with pytest.raises(InputError, match="'steady.se_target' must be >= 0"):
+        resolve("fast", {"steady": {"se_target": -1.0}})
+    with pytest.raises(InputError, match="'steady.se_inflation' must be >= 1"):
+        resolve("fast", {"steady": {"se_inflation": 0.5}})
 
 
 def test_config_file(tmp_path):

@@ -27,6 +27,7 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 from .fit import FREE_K, MIN_POINTS, R2_MIN
+from .io.modelconfig import model_config
 
 log = logging.getLogger(__name__)
 
@@ -177,44 +178,30 @@ class CalibrationOutput:
 CALIBRATION_CONFIG = {"numerics": {"image_final": True}}
 
 
-def model_config(path: PathLike | None, preset: str = "fast", base: dict | None = None) -> dict:
-    """The DEM settings of the TOML file *path* (keys of ``sandcal/dem/defaults.toml``)
-    with *base* (default :data:`CALIBRATION_CONFIG`) on top; ``None``: *base* alone.
-    A bad file, key or value is an ``InputError`` naming the file."""
-    import tomllib
-
-    from .dem import config as cf
-    from .errors import InputError
-
-    base = CALIBRATION_CONFIG if base is None else base
-    if path is None:
-        return base
-    try:  # the checks, with the file named in the message
-        cf.resolve(preset, path)
-    except InputError as exc:
-        if exc.file is not None:
-            raise
-        raise InputError(exc.message, file=path, value=exc.value) from None
-    user = tomllib.loads(Path(path).read_text())
-    return user | {sec: {**user.get(sec, {}), **values} for sec, values in base.items()}
-
-
 def simulator(
-    kind="dem", processed="processed", *, preset="fast", mpi_ranks=1, model_config_file=None
+    kind="dem",
+    processed="processed",
+    *,
+    preset="fast",
+    mpi_ranks=1,
+    model_config_file=None,
+    se_target=0.0,
 ):
     """The simulator of a calibration: ``"dem"`` (LAMMPS, its run folders under
-    ``<processed>/cache/dem``, with :data:`CALIBRATION_CONFIG` over the settings
-    of *model_config_file*, see :func:`model_config`) or ``"standin"`` (the
-    analytic stand-in)."""
+    ``<processed>/cache/dem``, with :data:`CALIBRATION_CONFIG` and *se_target*
+    (``steady.se_target``, precision on demand) over the settings of
+    *model_config_file*, see :func:`~sandcal.io.modelconfig.model_config`) or
+    ``"standin"`` (the analytic stand-in)."""
     if kind == "standin":
         from .standin import StandIn
 
         return StandIn()
     from .dem import Simulator
 
+    base = CALIBRATION_CONFIG | ({"steady": {"se_target": se_target}} if se_target > 0 else {})
     return Simulator(
         preset=preset,
-        config=model_config(model_config_file, preset),
+        config=model_config(model_config_file, preset, base),
         mpi_ranks=mpi_ranks,
         workdir=Path(processed) / "cache" / "dem",
     )
@@ -238,30 +225,45 @@ def _calibration_inputs(
     verify_rounds=0,
     verify_seeds=1,
     model_config_file=None,
+    precision=0.0,
 ):
     """The simulator, its kind (or None), the targets and the settings of a calibration."""
     from .calibrate import Settings
-    from .calibrate.settings import BED_SCATTER_RPM
+    from .calibrate.settings import BED_SCATTER_RPM, run_se_target
     from .errors import InputError
     from .fit import calibration_targets
+    from .io.labdata import bulk_density_for
     from .io.trendlines import open_trendlines
 
     kind = sim if isinstance(sim, str) else None
-    if model_config_file is not None and kind != "dem":
-        raise InputError("--model-config sets the DEM model; it needs --simulator dem", value=kind)
-    if kind is not None:
-        sim = simulator(
-            kind, processed, preset=preset, mpi_ranks=mpi_ranks, model_config_file=model_config_file
-        )
+    for given, flag in (
+        (model_config_file is not None, "--model-config"),
+        (precision, "--precision"),
+    ):
+        if given and kind != "dem":
+            raise InputError(f"{flag} sets the DEM runs; it needs --simulator dem", value=kind)
     trend = open_trendlines(Path(trendlines) if trendlines else processed / TRENDLINES)
-    guess = t_stall_guess or getattr(sim, "t_stall_guess", None) or 5.0
     targets = calibration_targets(trend, list(points))
+    floor = BED_SCATTER_RPM.get(preset, 0.0) if kind == "dem" else 0.0
+    if kind is not None:
+        se = run_se_target(precision, targets, floor) if precision else 0.0
+        sim = simulator(
+            kind,
+            processed,
+            preset=preset,
+            mpi_ranks=mpi_ranks,
+            model_config_file=model_config_file,
+            se_target=se,
+        )
+    guess = t_stall_guess or getattr(sim, "t_stall_guess", None) or 5.0
     settings = Settings(
         t_stall_guess=float(guess),
         max_runs=max_runs,
         seed=seed,
-        bed_scatter_rpm=BED_SCATTER_RPM.get(preset, 0.0) if kind == "dem" else 0.0,
-        bulk_density=_bulk_density(bulk_density, targets, moistures),
+        bed_scatter_rpm=floor,
+        bulk_density=bulk_density_for(
+            bulk_density, moistures if moistures is not None else targets["moisture"].values
+        ),
         calibrate_bulk=bool(calibrate_bulk),
         staged=bool(staged),
         verify_rounds=int(verify_rounds),
@@ -307,6 +309,7 @@ def calibrate(
     coarse_preset: str | None = None,
     fine_runs: int = 15,
     model_config_file: PathLike | None = None,
+    precision: float = 0.0,
 ) -> CalibrationOutput:
     """Calibrate against ``<processed>/trendlines.nc`` (or *trendlines*).
 
@@ -327,7 +330,10 @@ def calibrate(
     *fine_runs* runs of *preset* correct it. *model_config_file* is a TOML
     file of DEM settings over the preset's (:func:`model_config`), for every
     preset of the calibration; it is part of every run's cache key, and its
-    text is kept in ``calibration.nc``. Writes ``calibration.nc``,
+    text is kept in ``calibration.nc``. *precision* > 0 (precision on demand)
+    runs each DEM run until its rpm's error is that fraction of the smallest
+    error a point carries in the fit (:func:`~sandcal.calibrate.settings.run_se_target`).
+    Writes ``calibration.nc``,
     ``model_vs_experiment.csv`` and the calibration figures under ``figures/``
     (unless *figures* is false).
     """
@@ -347,6 +353,7 @@ def calibrate(
         verify_rounds=verify_rounds,
         verify_seeds=verify_seeds,
         model_config_file=model_config_file,
+        precision=precision,
     )
     sim, kind, targets, settings = _calibration_inputs(
         processed, sim, points=points, moistures=moistures, preset=preset, **inputs
@@ -367,7 +374,7 @@ def calibrate(
     opts = {"points": ",".join(f"{p:g}" for p in points), "preset": preset}
     opts |= {"coarse_preset": coarse_preset}
     opts |= {"simulator": kind, "workers": workers, "mpi_ranks": mpi_ranks}
-    opts |= {"model_config": model_config_file}
+    opts |= {"model_config": model_config_file, "precision": precision or None}
     ds.attrs["command"] = "sandcal calibrate " + " ".join(
         f"--{k.replace('_', '-')} {v}" for k, v in opts.items() if v is not None
     )
@@ -451,23 +458,6 @@ def calibration_plan(
         cache=processed / "cache" / "runs",
         settings=settings,
     )
-
-
-def _bulk_density(path, targets, moistures) -> dict[float, float]:
-    """Bulk density per moisture from *path* (default ``labdata/bulk_density.csv``
-    where it exists); every moisture to calibrate must have one."""
-    from .errors import InputError
-    from .io.labdata import bulk_density_table
-
-    table, path = bulk_density_table(path)
-    if path is None:
-        return table
-    wanted = moistures if moistures is not None else targets["moisture"].values
-    lacking = [float(m) for m in wanted if float(m) not in table]
-    if lacking:
-        msg = f"no bulk density for {lacking[0]:g} % moisture (add a row)"
-        raise InputError(msg, file=path, value=lacking[0])
-    return table
 
 
 def calibration_figures(cal, figdir: PathLike) -> list[Path]:

@@ -207,3 +207,32 @@ def test_model_config_with_the_stand_in_is_exit_2(fake_fit, tmp_path, capsys):
     argv = ["calibrate", "--processed", str(fake_fit), "--simulator", "standin"]
     assert main([*argv, "--model-config", str(f), "--dry-run"]) == 2
     assert "needs --simulator dem" in capsys.readouterr().err
+
+
+def test_precision_sets_the_runs_error_target(fake_fit, tmp_path, capsys):
+    """``--precision F``: every DEM run of the calibration gets
+    steady.se_target = F * sqrt(smallest lab error^2 + bed floor^2); a bad F,
+    or the stand-in, is exit 2."""
+    import math
+
+    from sandcal import pipeline
+    from sandcal.calibrate.settings import BED_SCATTER_RPM, run_se_target
+    from sandcal.dem import config as cf
+
+    sim, _kind, targets, _settings = pipeline._calibration_inputs(
+        fake_fit, "dem", points=[300.0, 400.0], moistures=None, preset="smoke", precision=0.25
+    )
+    se = targets["pooled_rpm_se"].where(targets["mass"] > 0).values
+    smallest = max(float(se[np.isfinite(se)].min()), 1.0)
+    want = 0.25 * math.hypot(smallest, BED_SCATTER_RPM["smoke"])
+    assert sim.cfg["steady"]["se_target"] == pytest.approx(want)
+    assert run_se_target(0.25, targets, BED_SCATTER_RPM["smoke"]) == pytest.approx(want)
+    assert sim.cfg["numerics"]["image_final"] is True  # the calibration's own setting stays
+    plain = pipeline.simulator("dem", fake_fit, preset="smoke")
+    assert plain.cfg["steady"]["se_target"] == cf.resolve("smoke")["steady"]["se_target"] == 0.0
+    assert cf.config_hash(sim.cfg) != cf.config_hash(plain.cfg)  # a different cache key
+    argv = ["calibrate", "--processed", str(fake_fit), "--dry-run"]
+    assert main([*argv, "--precision", "1.5"]) == 2
+    assert "--precision must be in [0, 1]" in capsys.readouterr().err
+    assert main([*argv, "--simulator", "standin", "--precision", "0.25"]) == 2
+    assert "--precision sets the DEM runs; it needs --simulator dem" in capsys.readouterr().err

@@ -25,6 +25,25 @@ BED_SCATTER_RPM = {"fast": 16.8, "smoke": 8.4}
 BED_SCATTER_DOF = 4
 
 
+def run_se_target(fraction: float, targets, floor: float, min_se: float = 1.0) -> float:
+    """The error each DEM run must reach [1/min] (precision on demand, ``steady.se_target``).
+
+    A point of the fit carries the error ``sqrt(se_target^2 + floor^2)``: its
+    lab error (``pooled_rpm_se`` of the targets *targets*, at least *min_se*,
+    as in the fit) and the bed-to-bed scatter *floor* of the preset. A run's
+    own error adds to it in quadrature, so a run whose error is *fraction* of
+    it changes the point's weight by at most ``fraction^2 / 2``. The target is
+    that fraction of the smallest such error among the points with sand (the
+    point that asks for the most), one number for every run of the
+    calibration."""
+    import numpy as np
+
+    se = targets["pooled_rpm_se"].where(targets["mass"] > 0).values
+    se = se[np.isfinite(se)]
+    smallest = max(float(se.min()) if se.size else min_se, min_se)
+    return float(fraction) * math.hypot(smallest, floor)
+
+
 def omega(rpm):
     """Shaft speed [rad/s] from *rpm* [1/min]."""
     return rpm * RAD_PER_RPM

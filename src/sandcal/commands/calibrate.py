@@ -106,6 +106,16 @@ def add_arguments(p):
         "with the fast preset; default 2; 1: one bed per point)",
     )
     p.add_argument(
+        "--precision",
+        type=float,
+        default=0.0,
+        metavar="F",
+        help="precision on demand: each DEM run goes on after it is steady until its rpm's "
+        "error is F times the smallest error a point carries in the fit (its lab error and "
+        "the preset's bed-to-bed scatter), or to the preset's t_max (e.g. 0.25; default 0: "
+        "each run stops when steady)",
+    )
+    p.add_argument(
         "--coarse-preset",
         default=None,
         metavar="PRESET",
@@ -154,6 +164,8 @@ def run(args) -> int:
         raise InputError("--workers must be at least 1", value=args.workers)
     if args.verify_seeds < 1:
         raise InputError("--verify-seeds must be at least 1", value=args.verify_seeds)
+    if not 0 <= args.precision <= 1:
+        raise InputError("--precision must be in [0, 1]", value=args.precision)
     masses = args.masses
     if masses not in (None, "contact"):
         masses = options.floats(masses, "--masses")
@@ -173,6 +185,7 @@ def run(args) -> int:
         verify_rounds=args.verify_rounds,
         verify_seeds=args.verify_seeds,
         model_config_file=args.model_config,
+        precision=args.precision,
     )
     if args.dry_run:
         rows = pipeline.calibration_plan(args.processed, args.simulator, **kw)

@@ -143,6 +143,10 @@ def _validate(cfg: dict) -> None:
         raise InputError(
             '\'numerics.neighbor\' must be "multi" or "bin"', value=cfg["numerics"]["neighbor"]
         )
+    if cfg["steady"]["se_target"] < 0:
+        raise InputError("'steady.se_target' must be >= 0", value=cfg["steady"]["se_target"])
+    if not cfg["steady"]["se_inflation"] >= 1:
+        raise InputError("'steady.se_inflation' must be >= 1", value=cfg["steady"]["se_inflation"])
     if cfg["steady"]["window"] < 2:
         raise InputError("'steady.window' must be at least 2", value=cfg["steady"]["window"])
 

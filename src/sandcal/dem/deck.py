@@ -18,7 +18,7 @@ import numpy as np
 
 from .config import NEIGHBOR_STYLES
 
-TEMPLATES = ("fill.in", "run.in", "stage.in", "contact.in")
+TEMPLATES = ("fill.in", "run.in", "stage.in", "precision.in", "contact.in")
 
 
 class DeckTemplate(string.Template):
@@ -84,6 +84,8 @@ COMMENTS = {
     "k_se": "window means must agree within k_se standard errors",
     "rtol": "... or within this fraction",
     "atol": "... or within this many rpm",
+    "se_target": "precision on demand: once steady, run on until the rpm's error <= this (0: off)",
+    "se_inflation": "factor on the batch-means error for correlated batches [1]",
     "t_check": "earliest stop [s] (stage time)",
     "stage": "stage of the lab's protocol (one drive)",
     "state_out": "end state of this stage (write_restart)",

@@ -96,7 +96,7 @@ def stage_result(ds: xr.Dataset, rule: SteadyRule, span: Span, base: dict) -> Si
     t = ds["time"].values
     ss = steady_state(t, ds["rpm"].values, rule)
     torque = {
-        var: window_stats(t, ds[var].values, rule)
+        var: window_stats(t, ds[var].values, rule, ss.first_batch)
         for var in ("sand_torque", "motor_torque", "friction_torque")
     }
     ds.attrs.update(
@@ -108,7 +108,7 @@ def stage_result(ds: xr.Dataset, rule: SteadyRule, span: Span, base: dict) -> Si
         }
     )
     extra = dict(base.pop("extra", {}))
-    tau, se_tau = correlation_check(t, ds["rpm"].values, rule)
+    tau, se_tau = correlation_check(t, ds["rpm"].values, rule, ss.first_batch)
     extra.update(
         {
             "motor_torque_se": torque["motor_torque"][1],
@@ -118,6 +118,8 @@ def stage_result(ds: xr.Dataset, rule: SteadyRule, span: Span, base: dict) -> Si
             "transient_s": mser_truncation(t, ds["rpm"].values, rule.batch),
             "rpm_tau_s": tau,
             "rpm_se_tau": se_tau,
+            "precise": ss.precise,
+            "steady_from_s": rule.t_start + ss.first_batch * rule.batch,
         }
     )
     return SimResult(

@@ -19,6 +19,7 @@ import logging
 import math
 import os
 import time
+from dataclasses import replace
 from pathlib import Path
 
 from ..io.atomic import write_netcdf_atomic, write_text_atomic
@@ -217,6 +218,8 @@ class Simulator(Beds):
             "k_se": st["k"],
             "rtol": st["rtol"],
             "atol": st["atol_rpm"],
+            "se_target": rule.se_target,
+            "se_inflation": rule.se_inflation,
             "t_check": rule.t_check,
             "n_max": n_max,
             "thermo_every": batch,
@@ -247,7 +250,7 @@ class Simulator(Beds):
         base = SteadyRule.from_config(self.cfg)
         warm = bool(params.start) if warm is None else warm
         t_discard = st["t_discard_warm"] if warm else st["t_discard"]
-        return SteadyRule(t_discard, batch, base.window, base.k, base.rtol, base.atol)
+        return replace(base, t_discard=t_discard, batch=batch)
 
     def _start_state(self, params: SimParams) -> tuple[Path, dict]:
         """The restart a run starts from: the settled bed, or the saved end
@@ -296,7 +299,8 @@ class Simulator(Beds):
             **images,
         )
         self._write_contact(rundir, values["CED"])
-        write_text_atomic(rundir / "stage.in", deck.template_text("stage.in"))
+        for name in ("stage.in", "precision.in"):
+            write_text_atomic(rundir / name, deck.template_text(name))
         write_text_atomic(rundir / "run.in", text)
 
     def _run(self, stages: list[sg.Stage], rundir: Path) -> list[SimResult]:

@@ -56,6 +56,27 @@ that an MSER truncation finds on its batch means (:func:`mser_truncation`,
 ``extra["transient_s"]``); it does not enter the rule, which must stay the
 one LAMMPS applies to stop the run.
 
+Precision on demand
+-------------------
+With ``steady.se_target`` > 0 a stage does not stop when it is first steady
+but goes on until its steady speed is as precise as asked for (issue 10):
+
+1. the window test above, as before, finds the first pair of windows with no
+   drift, batches ``j - 2W .. j``;
+2. from there every batch joins the sample (the windows no longer slide), and
+   the stage stops at the first batch at which
+   ``se_inflation * sd(sample) / sqrt(n) <= se_target``, or at ``t_max``;
+3. the steady speed and its error are the mean and the batch-means error of
+   that whole sample (:func:`steady_span`).
+
+``se_inflation`` is the correction for correlated batch means: the 0.1 s
+batches of ``fast`` are 1-2 autocorrelation times long, and their means have
+a lag-1 correlation of +0.30, so the batch-means error is about 1.4 times too
+small (``benchmarks/autocorrelation.md``); the stop uses the corrected error,
+the result reports the plain one, and ``extra["rpm_se_tau"]`` the one from
+the measured autocorrelation time. ``se_target = 0`` (the default) is the rule
+above to the bit: the run stops when steady.
+
 Batch length and correlation
 ----------------------------
 Batch means give honest standard errors only if a batch is long against the
@@ -92,6 +113,13 @@ class SteadyRule:
         Relative tolerance on the window means [1].
     atol : float
         Absolute tolerance on the window means [unit of the series].
+    se_target : float
+        Precision on demand [unit of the series]: once steady, the run goes on
+        until ``se_inflation`` times the standard error of its steady speed is
+        at most this. 0 (the default): it stops when steady.
+    se_inflation : float
+        Factor on the batch-means standard error for the correlation of
+        adjacent batches, in the stopping test only [1].
     """
 
     t_discard: float
@@ -100,11 +128,22 @@ class SteadyRule:
     k: float = 2.0
     rtol: float = 0.005
     atol: float = 0.5
+    se_target: float = 0.0
+    se_inflation: float = 1.0
 
     @classmethod
     def from_config(cls, cfg: dict) -> SteadyRule:
         s = cfg["steady"]
-        return cls(s["t_discard"], s["batch"], int(s["window"]), s["k"], s["rtol"], s["atol_rpm"])
+        return cls(
+            s["t_discard"],
+            s["batch"],
+            int(s["window"]),
+            s["k"],
+            s["rtol"],
+            s["atol_rpm"],
+            s.get("se_target", 0.0),
+            s.get("se_inflation", 1.0),
+        )
 
     @property
     def t_start(self) -> float:
@@ -129,6 +168,8 @@ class SteadyState:
     n_batches: int
     difference: float
     tolerance: float
+    first_batch: int = 0
+    precise: bool = True
 
 
 def batch_means(t: np.ndarray, y: np.ndarray, t_start: float, batch: float) -> np.ndarray:
@@ -167,6 +208,24 @@ def window_test(b: np.ndarray, rule: SteadyRule) -> tuple[bool, float, float]:
     return bool(diff <= tol), float(diff), float(tol)
 
 
+def steady_span(b: np.ndarray, rule: SteadyRule) -> tuple[int, bool, float, float]:
+    """Where the steady speed starts in the batch means *b*: ``(first, steady,
+    |m1-m0|, tolerance)``; the steady speed is the mean of ``b[first:]``.
+
+    Without precision on demand (``rule.se_target = 0``) it is the last ``2W``
+    batches, tested as one window pair. With it, the run went on after the
+    first window pair that passed, so the sample starts there and runs to the
+    end: ``first = j - 2W`` for the first ``j`` at which ``b[:j]`` passes."""
+    w = rule.window
+    if rule.se_target > 0:
+        for j in range(2 * w, b.size + 1):
+            ok, diff, tol = window_test(b[:j], rule)
+            if ok:
+                return j - 2 * w, True, diff, tol
+    ok, diff, tol = window_test(b, rule)
+    return max(0, b.size - 2 * w), ok, diff, tol
+
+
 def steady_state(t: np.ndarray, y: np.ndarray, rule: SteadyRule) -> SteadyState:
     """Apply the steady-state rule to one series.
 
@@ -181,21 +240,24 @@ def steady_state(t: np.ndarray, y: np.ndarray, rule: SteadyRule) -> SteadyState:
     Returns
     -------
     SteadyState
-        ``mean`` and ``se`` come from the last ``2W`` batches (or all batches
-        after the transient if fewer), whether or not the rule was met.
+        ``mean`` and ``se`` come from the batches :func:`steady_span` gives
+        (the last ``2W``, or all batches after the transient if fewer),
+        whether or not the rule was met. ``precise``: the rule asks for no
+        precision, or ``se_inflation * se <= se_target``.
     """
     b = batch_means(t, y, rule.t_start, rule.batch)
-    ok, diff, tol = window_test(b, rule)
-    tail = b[-2 * rule.window :]
+    first, ok, diff, tol = steady_span(b, rule)
+    tail = b[first:]
     if tail.size == 0:  # run shorter than the transient: last quarter of the samples
         y = np.asarray(y, float)
         last = y[-max(1, y.size // 4) :] if y.size else y
         if last.size == 0:
-            return SteadyState(False, np.nan, np.nan, 0, diff, tol)
+            return SteadyState(False, np.nan, np.nan, 0, diff, tol, 0, False)
         se = last.std(ddof=1) / np.sqrt(last.size) if last.size > 1 else np.nan
-        return SteadyState(False, float(last.mean()), float(se), 0, diff, tol)
+        return SteadyState(False, float(last.mean()), float(se), 0, diff, tol, 0, False)
     se = tail.std(ddof=1) / np.sqrt(tail.size) if tail.size > 1 else np.nan
-    return SteadyState(ok, float(tail.mean()), float(se), int(b.size), diff, tol)
+    precise = rule.se_target <= 0 or bool(rule.se_inflation * se <= rule.se_target)
+    return SteadyState(ok, float(tail.mean()), float(se), int(b.size), diff, tol, first, precise)
 
 
 def mser_truncation(t: np.ndarray, y: np.ndarray, batch: float) -> float:
@@ -244,15 +306,19 @@ def autocorrelation_time(y: np.ndarray, dt: float, c: float = 5.0) -> float:
     return float(tau * dt) if tau > 0 else float("nan")
 
 
-def correlation_check(t: np.ndarray, y: np.ndarray, rule: SteadyRule) -> tuple[float, float]:
-    """The autocorrelation time of *y* over the batches of the steady speed (the
-    last ``2W``) [s], and the standard error of their mean that it gives,
-    ``sd sqrt(tau / T)`` (the batch-means error's cross-check)."""
+def correlation_check(
+    t: np.ndarray, y: np.ndarray, rule: SteadyRule, first: int | None = None
+) -> tuple[float, float]:
+    """The autocorrelation time of *y* over the batches of the steady speed
+    (from batch *first*, default the last ``2W``) [s], and the standard error
+    of their mean that it gives, ``sd sqrt(tau / T)`` (the batch-means error's
+    cross-check)."""
     t, y = np.asarray(t, float), np.asarray(y, float)
     n = int(np.floor((t[-1] - rule.t_start) / rule.batch + 1e-9)) if t.size else 0
     if n < 1:
         return float("nan"), float("nan")
-    lo = rule.t_start + max(0, n - 2 * rule.window) * rule.batch
+    first = max(0, n - 2 * rule.window) if first is None else first
+    lo = rule.t_start + first * rule.batch
     hi = rule.t_start + n * rule.batch
     sel = (t > lo + 1e-12) & (t <= hi + 1e-12)
     if sel.sum() < 16:
@@ -263,10 +329,14 @@ def correlation_check(t: np.ndarray, y: np.ndarray, rule: SteadyRule) -> tuple[f
     return tau, se
 
 
-def window_stats(t: np.ndarray, y: np.ndarray, rule: SteadyRule) -> tuple[float, float]:
+def window_stats(
+    t: np.ndarray, y: np.ndarray, rule: SteadyRule, first: int | None = None
+) -> tuple[float, float]:
     """Mean and standard error of another series (e.g. torque) over the same
-    batches that give the steady speed."""
-    b = batch_means(t, y, rule.t_start, rule.batch)[-2 * rule.window :]
+    batches that give the steady speed (from batch *first*, default the last
+    ``2W``; see :func:`steady_span`)."""
+    b = batch_means(t, y, rule.t_start, rule.batch)
+    b = b[-2 * rule.window :] if first is None else b[first:]
     if b.size == 0:
         return np.nan, np.nan
     se = b.std(ddof=1) / np.sqrt(b.size) if b.size > 1 else np.nan

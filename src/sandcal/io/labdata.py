@@ -118,6 +118,20 @@ def bulk_density_table(path=None) -> tuple[dict[float, float], Path | None]:
     return read_bulk_density(path), path
 
 
+def bulk_density_for(path, moistures) -> dict[float, float]:
+    """The bulk density per moisture of :func:`bulk_density_table` (*path*, or
+    the default file where it exists); every one of *moistures* [percent] must
+    have one, else InputError naming the file."""
+    table, path = bulk_density_table(path)
+    if path is None:
+        return table
+    lacking = [float(m) for m in moistures if float(m) not in table]
+    if lacking:
+        msg = f"no bulk density for {lacking[0]:g} % moisture (add a row)"
+        raise InputError(msg, file=path, value=lacking[0])
+    return table
+
+
 def _data_lines(path: Path) -> list[int]:
     """1-based line numbers of the data rows (after comments, blank lines and the header)."""
     nums = [
