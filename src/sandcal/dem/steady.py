@@ -25,7 +25,8 @@ Rule
 4. The steady speed is the mean of the last ``2W`` batches, its standard
    error their standard deviation over ``sqrt(2W)``. A run too short for a
    single batch after the transient reports the mean of its last quarter
-   (not steady).
+   (not steady). (With precision on demand, below, the sample grows past
+   ``2W`` batches.)
 
 Checking after every batch is a sequential test, so the chance of a false
 "steady" is higher than a single 2-sigma test suggests; ``t_discard``, long
