@@ -75,7 +75,7 @@ def test_with_a_target_a_drifting_series_is_not_steady():
     t, y = _series(lambda t: 100.0 + 40.0 * t, noise=2.0, seed=1)
     rule = SteadyRule(0.4, 0.05, 4, 2.0, 0.0, 0.0, se_target=1.0)
     ss = steady_state(t, y, rule)
-    assert not ss.steady
+    assert not ss.steady and not ss.precise  # a target is met only by a steady run
     assert ss.first_batch == batch_means(t, y, 0.4, 0.05).size - 8  # the last 2W, as before
 
 
