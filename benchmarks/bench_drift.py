@@ -30,6 +30,7 @@ import xarray as xr
 from sandcal.dem import Simulator
 from sandcal.dem.steady import batch_means, window_test
 from sandcal.io.labdata import read_bulk_density
+from sandcal.io.lammps import read_ave_time
 from sandcal.seam import SimParams
 
 STUDY_CED = {0.0: 0.0, 2.0: 5000.0, 4.0: 9000.0}
@@ -87,8 +88,14 @@ def main() -> int:
     def one(job):
         mo, p = job
         res = sim(p)
-        ds = xr.open_dataset(Path(res.workdir) / "series.nc")
-        t, y = ds["time"].values, ds["rpm"].values
+        folder = Path(res.workdir)
+        if (folder / "series.nc").exists():
+            ds = xr.open_dataset(folder / "series.nc")
+            t, y = ds["time"].values, ds["rpm"].values
+        else:  # a failed run: its series up to the failure
+            names, data = read_ave_time(folder / "series.dat")
+            t = data[:, names.index("TimeStep")] * sim.run_values(p)["dt"]
+            y = data[:, names.index("rpm")]
         t_stop, rpm_stop = first_stop(t, y, plain)
         means = batch_means(t, y, 0.0, args.span)
         slope, slope_se = late_slope(t, y, plain.batch)
@@ -97,6 +104,7 @@ def main() -> int:
             "mass": p.mass,
             "seed": p.seed,
             "status": res.status,
+            "reason": res.reason,
             "t_end": float(t[-1]),
             "today_stop_s": t_stop,
             "today_rpm": rpm_stop,
@@ -117,7 +125,7 @@ def main() -> int:
             f"{r['today_stop_s']:.2f} s with {r['today_rpm']:.1f} rpm; second half "
             f"{r['last_half_rpm']:.1f} rpm, slope {r['late_slope_rpm_per_s']:+.1f} ± "
             f"{r['late_slope_se']:.1f} rpm/s; means per {args.span:g} s: {means}; "
-            f"{r['lammps_wall_s']:.0f} s wall",
+            f"{r['status']} {r['reason']}",
             flush=True,
         )
     if args.json:
