@@ -134,3 +134,27 @@ def test_lammps_precision_in_each_stage_of_a_staged_run(tmp_path, beds):
     for r in results:
         assert r.steady and r.extra["precise"] and 1.4 * r.rpm_se <= 5.0
     assert [r.extra["stage"] for r in results] == [1, 2]
+
+
+@pytest.mark.lammps
+def test_lammps_tests_steadiness_first_where_the_python_rule_does(tmp_path, beds):
+    """An empty drum is steady at the first possible test, t_check: LAMMPS
+    stops there, not a batch later (t_check printed to 10 digits can round up
+    past the step at which the 2W-th batch ends)."""
+    from sandcal.dem import Simulator
+    from sandcal.dem import config as cf
+    from sandcal.seam import SimParams
+
+    sim = Simulator("smoke", workdir=tmp_path, bed_cache=beds)
+    p = SimParams(mass=0.0, ced=0.0, period=0.2, t_stall=3.0)
+    res = sim(p)
+    rule = sim.rule(p)
+    dt, _ = cf.timestep(sim.cfg, 1.0)
+    assert res.ok and res.steady
+    assert res.extra["t_end"] == pytest.approx(rule.t_check, abs=1.5 * dt)
+    assert steady_span(batch_means(*_series_of(res), rule.t_start, rule.batch), rule)[0] == 0
+
+
+def _series_of(res):
+    ds = xr.open_dataset(Path(res.workdir) / "series.nc")
+    return ds["time"].values, ds["rpm"].values

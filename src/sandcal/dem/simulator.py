@@ -220,7 +220,7 @@ class Simulator(Beds):
             "atol": st["atol_rpm"],
             "se_target": rule.se_target,
             "se_inflation": rule.se_inflation,
-            "t_check": rule.t_check,
+            "t_check": rule.t_check - 0.5 * dt,  # see _stage_values
             "n_max": n_max,
             "thermo_every": batch,
             "dt_fraction": frac,
@@ -276,7 +276,12 @@ class Simulator(Beds):
             "stage": st.index,
             "T_stall": float(p.t_stall),
             "w0": 2 * math.pi / p.period,
-            "t_check": self.rule(p, warm=st.warm).t_check,
+            # half a step early: the deck compares t_check with step*dt, and
+            # t_check printed to 10 digits may round up past the step that
+            # ends the 2W-th batch, which put LAMMPS's first test a batch
+            # after the Python rule's (both now test that step first)
+            "t_check": self.rule(p, warm=st.warm).t_check
+            - 0.5 * cf.timestep(self.cfg, p.dt_scale)[0],
             "n_max": self.run_values(p)["n_max"],
             "state_out": os.path.relpath(st.folder / "end.restart.tmp", rundir),
             "period": p.period,
