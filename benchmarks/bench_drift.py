@@ -7,9 +7,10 @@
 Each point (``moisture:mass``; the CED of the study's Table 8, the bulk density
 of ``labdata/bulk_density.csv``) runs to ``--t-max`` without stopping early
 (``steady.t_max`` = that, and a precision target no run meets, so the rule
-never halts it). Printed per run: the rpm at which today's rule would have
-stopped (the steady-state rule applied to the series cut at each batch, as
-LAMMPS applies it) and when, the means of consecutive ``--span`` windows over
+never halts it), with the impeller's axis held (``numerics.hold_axis``;
+without it the impeller tilts after about 2.5 s, ``--unheld``). Printed per
+run: the rpm at which today's rule would have stopped (the steady-state rule
+applied to the series cut at each batch, as LAMMPS applies it) and when, the means of consecutive ``--span`` windows over
 the whole run, and the slope over its second half [rpm/s] with its standard
 error (a least-squares line through the batch means). A slope several
 standard errors from 0 means the rpm was still moving at the end.
@@ -66,6 +67,11 @@ def main() -> int:
     ap.add_argument("--points", default="0:10,2:7.5,4:10", help="moisture:mass,...")
     ap.add_argument("--drive", default="0.18993,2.225", help="period [s],T_stall [N m]")
     ap.add_argument("--seeds", default="1")
+    ap.add_argument(
+        "--unheld",
+        action="store_true",
+        help="numerics.hold_axis = false: the impeller's own inertia, which tilts after ~2.5 s",
+    )
     ap.add_argument("--workers", type=int, default=1)
     ap.add_argument("--workdir", default=None)
     ap.add_argument("--json", default=None)
@@ -74,6 +80,7 @@ def main() -> int:
     period, t_stall = (float(v) for v in args.drive.split(","))
     bulk = read_bulk_density("labdata/bulk_density.csv")
     cfg = {"steady": {"t_max": args.t_max, "se_target": 1e-6}}
+    cfg["numerics"] = {"hold_axis": not args.unheld}
     sim = Simulator(args.preset, config=cfg, workdir=work)
     plain = Simulator(args.preset).rule(SimParams(1.0, 0.0, period, t_stall))
     points = [tuple(float(v) for v in item.split(":")) for item in args.points.split(",")]

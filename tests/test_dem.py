@@ -256,8 +256,10 @@ def test_saved_deck_reruns_by_hand_to_the_same_series(tmp_path, beds):
     run = Path(res.workdir)
     by_hand = tmp_path / "by_hand"
     by_hand.mkdir()
-    for name in ("run.in", "stage.in", "contact.in", "cohesion.table"):
-        shutil.copy(run / name, by_hand / name)
+    deck_files = ("run.in", "stage.in", "precision.in", "impeller.rigid", "contact.in")
+    for name in (*deck_files, "cohesion.table"):
+        if (run / name).exists():  # impeller.rigid with numerics.hold_axis only
+            shutil.copy(run / name, by_hand / name)
     subprocess.run(
         engine.command("run.in", 1),
         cwd=by_hand,
@@ -275,7 +277,9 @@ def test_saved_deck_reruns_by_hand_to_the_same_series(tmp_path, beds):
 def _rerun_by_hand(run: Path, folder: Path, contact: str, n_max: int | None = None) -> Path:
     """Run *run*'s deck again in *folder* with another ``contact.in``."""
     folder.mkdir()
-    (folder / "stage.in").write_text((run / "stage.in").read_text())
+    for name in ("stage.in", "precision.in", "impeller.rigid"):
+        if (run / name).exists():  # impeller.rigid with numerics.hold_axis only
+            (folder / name).write_text((run / name).read_text())
     text = (run / "run.in").read_text()
     if n_max is not None:
         text = re.sub(

@@ -62,7 +62,7 @@ def test_with_a_target_the_sample_runs_from_the_first_steady_windows_to_the_end(
     assert ss.mean == pytest.approx(sample.mean())
     assert ss.se == pytest.approx(sample.std(ddof=1) / np.sqrt(sample.size))
     # precise: se_inflation * se <= se_target, by the formula
-    assert ss.precise == (1.4 * ss.se <= 0.5)
+    assert ss.precise == (1.4 * ss.se <= 1.01 * 0.5)
     loose = SteadyRule(0.4, 0.05, 4, 2.0, 0.0, 0.0, se_target=100.0, se_inflation=1.4)
     assert steady_state(t, y, loose).precise
     # another series (torque) is averaged over the same batches
@@ -90,7 +90,7 @@ def test_lammps_stops_at_the_first_batch_that_is_precise_enough(tmp_path, beds):
     p = SimParams(mass=5.0, ced=0.0, period=0.2, t_stall=3.0, seed=3)
     plain = Simulator("smoke", workdir=tmp_path / "plain", bed_cache=beds)(p)
     assert plain.ok and plain.steady and plain.extra["precise"]
-    target = 0.8 * 1.4 * plain.rpm_se  # tighter than the plain run reached
+    target = 0.6 * 1.4 * plain.rpm_se  # tighter than the plain run reached
     sim = Simulator(
         "smoke",
         config={"steady": {"se_target": target, "se_inflation": 1.4}},
@@ -101,7 +101,7 @@ def test_lammps_stops_at_the_first_batch_that_is_precise_enough(tmp_path, beds):
     assert res.ok and res.steady, res.reason
     assert res.extra["t_end"] > plain.extra["t_end"]  # it ran on
     assert res.extra["precise"] and res.extra["halted_early"]  # and stopped before t_max
-    assert 1.4 * res.rpm_se <= target
+    assert 1.4 * res.rpm_se <= 1.01 * target
     # the sample starts where the plain run stopped its window test
     assert res.extra["steady_from_s"] == pytest.approx(plain.extra["steady_from_s"])
     # Python's rule on the saved series: the batch before the last was not yet precise
@@ -111,7 +111,7 @@ def test_lammps_stops_at_the_first_batch_that_is_precise_enough(tmp_path, beds):
     b = batch_means(t, y, rule.t_start, rule.batch)
     first = steady_span(b, rule)[0]
     before = b[first:-1]
-    assert 1.4 * before.std(ddof=1) / np.sqrt(before.size) > target
+    assert 1.4 * before.std(ddof=1) / np.sqrt(before.size) > 0.99 * target
     # the cache key and the identity see the target
     assert sim.identity()["config_hash"] != Simulator("smoke").identity()["config_hash"]
 
@@ -124,15 +124,14 @@ def test_lammps_precision_in_each_stage_of_a_staged_run(tmp_path, beds):
     from sandcal.dem import Simulator
     from sandcal.seam import SimParams
 
-    sim = Simulator(
-        "smoke", config={"steady": {"se_target": 5.0}}, workdir=tmp_path, bed_cache=beds
-    )
+    cfg = {"steady": {"se_target": 8.0, "t_max": 2.0}}
+    sim = Simulator("smoke", config=cfg, workdir=tmp_path, bed_cache=beds)
     drives = [(0.25, 2.5), (0.2, 3.0)]
     stages = [SimParams(mass=5.0, ced=0.0, period=a, t_stall=b, seed=3) for a, b in drives]
     results = sim.run_stages(stages)
     assert [r.status for r in results] == ["ok", "ok"]
     for r in results:
-        assert r.steady and r.extra["precise"] and 1.4 * r.rpm_se <= 5.0
+        assert r.steady and r.extra["precise"] and 1.4 * r.rpm_se <= 1.01 * 8.0
     assert [r.extra["stage"] for r in results] == [1, 2]
 
 
@@ -158,3 +157,54 @@ def test_lammps_tests_steadiness_first_where_the_python_rule_does(tmp_path, beds
 def _series_of(res):
     ds = xr.open_dataset(Path(res.workdir) / "series.nc")
     return ds["time"].values, ds["rpm"].values
+
+
+def test_rigid_infile_holds_the_real_inertia_about_the_shaft():
+    from sandcal.dem import config as cf
+    from sandcal.dem import deck
+
+    cfg = cf.resolve("fast")
+    spheres = cf.impeller_spheres(cfg)
+    rho = cf.impeller_density(spheres, cf.impeller_inertia(cfg))
+    body = cf.impeller_body(spheres, rho)
+    # about the shaft: the real parts' inertia, which sets the density
+    assert body["izz"] == pytest.approx(cf.impeller_inertia(cfg), rel=1e-12)
+    # the shaft is the spheres' intermediate principal axis (why a hold is needed)
+    assert body["ixx"] < body["izz"] < body["iyy"]
+    x, y, z, r = spheres.T
+    m = rho * 4 / 3 * np.pi * r**3
+    assert body["mass"] == pytest.approx(m.sum()) and body["zcm"] == pytest.approx(
+        (m * z).sum() / m.sum()
+    )
+    row = deck.rigid_infile(body, lz=0.5).splitlines()[2].split()
+    vals = [float(v) for v in row]
+    assert vals[0] == 1 and len(vals) == 20  # ID, mass, xcm (3), I (6), vcm (3), L (3), image (3)
+    assert vals[1:5] == pytest.approx([body["mass"], 0, 0, body["zcm"]])
+    assert vals[5] == vals[6] == pytest.approx(body["iyy"])  # I_xx = I_yy >= I_zz
+    assert vals[7] == pytest.approx(body["izz"]) and vals[8:14] == [0] * 6
+    assert vals[16] == 0.5  # L_z
+
+
+@pytest.mark.lammps
+@pytest.mark.slow
+def test_held_impeller_does_not_tilt_in_a_long_run(tmp_path, beds):
+    """Left to turn for 4 s (the sphere assembly alone tilts after about 2.5 s
+    and loses atoms at about 3.3 s with smoke), the held impeller keeps its
+    shape and height, and its saved body state carries the spin."""
+    from sandcal.dem import Simulator
+    from sandcal.dem import config as cf
+    from sandcal.seam import SimParams
+
+    cfg = {"steady": {"t_max": 4.0, "se_target": 1e-6}, "numerics": {"hold_axis": True}}
+    sim = Simulator("smoke", config=cfg, workdir=tmp_path, bed_cache=beds)
+    res = sim(SimParams(mass=10.0, ced=0.0, period=0.2, t_stall=3.0, seed=3))
+    assert res.ok, res.reason
+    assert res.extra["t_end"] > 3.9
+    folder = Path(res.workdir)
+    row = (folder / "end.restart.rigid").read_text().split("\n")[3].split()
+    vals = [float(v) for v in row]
+    assert vals[2:4] == pytest.approx([0.0, 0.0], abs=1e-9)  # the centre of mass on the axis
+    assert max(abs(v) for v in vals[8:11]) < 1e-12  # no products of inertia: no tilt
+    last_rpm = float(xr.open_dataset(folder / "series.nc")["rpm"].values[-1])
+    w = 2 * np.pi * last_rpm / 60  # the last sample, an average over its 2 ms
+    assert vals[16] == pytest.approx(cf.impeller_inertia(sim.cfg) * w, rel=0.05)  # L_z

@@ -281,6 +281,28 @@ def impeller_inertia(cfg: dict) -> float:
     return imp["inertia_paddle"] + imp["inertia_shaft"] + imp["inertia_rotor"]
 
 
+def impeller_body(spheres: np.ndarray, density: float) -> dict[str, float]:
+    """Mass [kg], centre-of-mass height ``zcm`` [m] and moments of inertia
+    [kg m^2] of the impeller's spheres of *density* about their centre of
+    mass, as LAMMPS sums them (overlaps counted twice, ``2/5 m r^2`` per
+    sphere): ``izz`` about the shaft, ``ixx`` across the paddle and ``iyy``
+    along it. The paddle is symmetric about the shaft, so the products of
+    inertia vanish."""
+    x, y, z, r = spheres.T
+    m = density * 4.0 / 3.0 * math.pi * r**3
+    mass = float(m.sum())
+    zcm = float((m * z).sum() / mass)
+    own = 0.4 * m * r**2
+    dz = z - zcm
+    return {
+        "mass": mass,
+        "zcm": zcm,
+        "ixx": float((m * (y**2 + dz**2) + own).sum()),
+        "iyy": float((m * (x**2 + dz**2) + own).sum()),
+        "izz": float((m * (x**2 + y**2) + own).sum()),
+    }
+
+
 def impeller_density(spheres: np.ndarray, inertia: float) -> float:
     """Density [kg/m^3] that gives the sphere assembly the moment of inertia *inertia*.
 

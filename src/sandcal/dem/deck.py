@@ -139,6 +139,23 @@ def stages_block(stages: list[dict[str, object]], stage_file: str = "stage.in") 
     return "\n\n".join(blocks)
 
 
+def rigid_infile(body: dict[str, float], lz: float = 0.0) -> str:
+    """``fix rigid ... infile`` text for the impeller, body 1: the mass and
+    centre of mass of *body* (:func:`sandcal.dem.config.impeller_body`), its
+    ``izz`` about the shaft, ``ixx = iyy`` the larger of the two others (at
+    least ``izz``), no products of inertia, at rest but for the angular
+    momentum *lz* about the shaft [kg m^2/s]. With equal x and y moments and no
+    x or y torque the body turns about the shaft and cannot tilt."""
+    perp = max(body["ixx"], body["iyy"], body["izz"])
+    vals = [body["mass"], 0.0, 0.0, body["zcm"], perp, perp, body["izz"]]
+    vals += [0.0] * 6 + [0.0, 0.0, lz]
+    row = " ".join(_fmt(float(v)) for v in vals)
+    return (
+        "# sandcal: the impeller as one rigid body turning about the shaft (fix rigid infile)\n"
+        f"1\n1 {row} 0 0 0\n"
+    )
+
+
 def render(name: str, **blocks: str) -> str:
     """Fill the ``@placeholders`` of template *name* with *blocks*."""
     return DeckTemplate(template_text(name)).substitute(blocks)

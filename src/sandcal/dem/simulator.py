@@ -79,6 +79,7 @@ class Simulator(Beds):
         self.spheres = cf.impeller_spheres(self.cfg)
         self.inertia = cf.impeller_inertia(self.cfg)
         self.rho_imp = cf.impeller_density(self.spheres, self.inertia)
+        self.body = cf.impeller_body(self.spheres, self.rho_imp)
 
     # --- the seam ------------------------------------------------------------
     def identity(self) -> dict:
@@ -154,7 +155,9 @@ class Simulator(Beds):
         if not sg.valid_id(state):
             return False
         folder = self.workdir / "runs" / state
-        return (folder / "end.restart").exists() and (folder / "state.json").exists()
+        need = ["end.restart", "state.json"]
+        need += ["end.restart.rigid"] if self.cfg["numerics"]["hold_axis"] else []
+        return all((folder / n).exists() for n in need)
 
     def _common_values(self, ced: float, dt: float) -> dict:
         c = self.cfg
@@ -297,6 +300,7 @@ class Simulator(Beds):
         text = deck.render(
             "run.in",
             header=head,
+            infile=" infile ${rigid_file}" if "rigid_file" in values else "",
             atoms=deck.atoms_block(bool(c["numerics"]["stable_contacts"])),
             dumps=dumps,
             freeze=freeze,
@@ -333,11 +337,18 @@ class Simulator(Beds):
 
         values = self.run_values(first)
         values["bed_file"] = str(start.resolve())
+        if self.cfg["numerics"]["hold_axis"]:  # the body's mass properties (deck.rigid_infile)
+            rigid = start.with_name("end.restart.rigid") if first.start else None
+            text = rigid.read_text() if rigid else deck.rigid_infile(self.body)
+            write_text_atomic(rundir / "impeller.rigid", text)
+            values["rigid_file"] = "impeller.rigid"
         plan = [self._stage_values(st, rundir) for st in stages]
         self._write_deck(rundir, values, plan)
         stale = [rundir / n for n in ("series.dat", "log.lammps", "series.nc", "snapshot.jpg")]
         for st in stages:
-            stale += [st.folder / n for n in ("series.nc", "end.restart.tmp")]
+            stale += [
+                st.folder / n for n in ("series.nc", "end.restart.tmp", "end.restart.tmp.rigid")
+            ]
         for path in stale:
             with contextlib.suppress(FileNotFoundError):
                 path.unlink()
@@ -451,6 +462,9 @@ class Simulator(Beds):
         state = {"bed": self._bed_key(st.params), "meta": meta, "params": st.params.as_dict()}
         write_text_atomic(st.folder / "state.json", json.dumps(state, indent=1))
         os.replace(st.folder / "end.restart.tmp", st.folder / "end.restart")
+        rigid = st.folder / "end.restart.tmp.rigid"  # the body's state (numerics.hold_axis)
+        if rigid.exists():
+            os.replace(rigid, st.folder / "end.restart.rigid")
 
 
 #: drive and limits that each stage sets for itself (not in the deck's header)
