@@ -10,10 +10,11 @@ of ``labdata/bulk_density.csv``) runs to ``--t-max`` without stopping early
 never halts it), with the impeller's axis held (``numerics.hold_axis``;
 without it the impeller tilts after about 2.5 s, ``--unheld``). Printed per
 run: the rpm at which today's rule would have stopped (the steady-state rule
-applied to the series cut at each batch, as LAMMPS applies it) and when, the means of consecutive ``--span`` windows over
-the whole run, and the slope over its second half [rpm/s] with its standard
-error (a least-squares line through the batch means). A slope several
-standard errors from 0 means the rpm was still moving at the end.
+applied to the series cut at each batch, as LAMMPS applies it) and when, the
+means of consecutive ``--span`` windows over the whole run, and the slope over
+its second half [rpm/s] with its standard error (a least-squares line through
+the batch means). A slope several standard errors from 0 means the rpm was
+still moving at the end.
 """
 
 from __future__ import annotations
