@@ -12,6 +12,7 @@ import pytest
 
 from sandcal.calibrate.runner import run_key
 from sandcal.dem import Simulator
+from sandcal.dem import config as cf
 from sandcal.dem import result as rs
 from sandcal.dem import stages as sg
 from sandcal.dem.steady import mser_truncation
@@ -54,7 +55,11 @@ def test_deck_holds_one_stage_block_per_drive_in_order(tmp_path):
     # stage 1 from rest waits t_discard, the others are warm: t_discard_warm
     t_check = [float(v) for v in re.findall(r"^variable\s+t_check\s+equal (\S+)", text, re.M)]
     cold, warm = sim.rule(stages[0].params), sim.rule(stages[1].params)
-    assert t_check == pytest.approx([cold.t_check, warm.t_check, warm.t_check])
+    # half a step before the rule's: LAMMPS tests first at the step where the
+    # 2W-th batch ends, whatever the rounding of the printed number
+    half = 0.5 * cf.timestep(sim.cfg, 1.0)[0]
+    want = [cold.t_check - half, warm.t_check - half, warm.t_check - half]
+    assert t_check == pytest.approx(want, rel=1e-9)
     assert warm.t_discard == sim.cfg["steady"]["t_discard_warm"] < cold.t_discard
     assert warm.t_check < cold.t_check
     # each stage writes its end state into the folder its state id names
