@@ -73,6 +73,13 @@ def main() -> int:
         action="store_true",
         help="numerics.hold_axis = false: the impeller's own inertia, which tilts after ~2.5 s",
     )
+    ap.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="SECTION.KEY=VALUE",
+        help="a DEM setting over the preset's (e.g. impeller.clearance=0.015), repeatable",
+    )
     ap.add_argument("--workers", type=int, default=1)
     ap.add_argument("--workdir", default=None)
     ap.add_argument("--json", default=None)
@@ -82,6 +89,10 @@ def main() -> int:
     bulk = read_bulk_density("labdata/bulk_density.csv")
     cfg = {"steady": {"t_max": args.t_max, "se_target": 1e-6}}
     cfg["numerics"] = {"hold_axis": not args.unheld}
+    for item in args.set:
+        key, value = item.split("=", 1)
+        sec, name = key.split(".", 1)
+        cfg.setdefault(sec, {})[name] = float(value)
     sim = Simulator(args.preset, config=cfg, workdir=work)
     plain = Simulator(args.preset).rule(SimParams(1.0, 0.0, period, t_stall))
     points = [tuple(float(v) for v in item.split(":")) for item in args.points.split(",")]
