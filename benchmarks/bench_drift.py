@@ -28,24 +28,22 @@ from pathlib import Path
 
 import numpy as np
 import xarray as xr
+from bench_fidelity import STUDY_CED, pairs  # the sibling script (benchmarks/)
 
 from sandcal.dem import Simulator
-from sandcal.dem.steady import batch_means, window_test
+from sandcal.dem.steady import batch_means, first_pass
 from sandcal.io.labdata import read_bulk_density
 from sandcal.io.lammps import read_ave_time
 from sandcal.seam import SimParams
-
-STUDY_CED = {0.0: 0.0, 2.0: 5000.0, 4.0: 9000.0}
 
 
 def first_stop(t, y, rule) -> tuple[float, float]:
     """Where today's rule (no precision target) stops the run: (time [s], rpm)."""
     b = batch_means(t, y, rule.t_start, rule.batch)
-    w = rule.window
-    for j in range(2 * w, b.size + 1):
-        if window_test(b[:j], rule)[0]:
-            return rule.t_start + j * rule.batch, float(b[j - 2 * w : j].mean())
-    return math.nan, math.nan
+    j = first_pass(b, rule)
+    if j is None:
+        return math.nan, math.nan
+    return rule.t_start + j * rule.batch, float(b[j - 2 * rule.window : j].mean())
 
 
 def late_slope(t, y, batch: float) -> tuple[float, float]:
@@ -95,7 +93,7 @@ def main() -> int:
         cfg.setdefault(sec, {})[name] = float(value)
     sim = Simulator(args.preset, config=cfg, workdir=work)
     plain = Simulator(args.preset).rule(SimParams(1.0, 0.0, period, t_stall))
-    points = [tuple(float(v) for v in item.split(":")) for item in args.points.split(",")]
+    points = pairs(args.points)
     jobs = [
         (mo, SimParams(m, STUDY_CED[mo], period, t_stall, seed=int(s), bulk_density=bulk[mo]))
         for mo, m in points

@@ -37,7 +37,8 @@ from sandcal.seam import SimParams
 STUDY_CED = {0.0: 0.0, 2.0: 5000.0, 4.0: 9000.0}
 
 
-def _pairs(text: str) -> list[tuple[float, float]]:
+def pairs(text: str) -> list[tuple[float, float]]:
+    """``"0:10,2:7.5"`` -> ``[(0.0, 10.0), (2.0, 7.5)]`` (``--points``, ``--ced``)."""
     return [tuple(float(v) for v in item.split(":")) for item in text.split(",")]
 
 
@@ -56,13 +57,13 @@ def main() -> int:
     args = ap.parse_args()
     work = Path(args.workdir or tempfile.mkdtemp(prefix="bench_fidelity_"))
     period, t_stall = (float(v) for v in args.drive.split(","))
-    ced = {**STUDY_CED, **dict(_pairs(args.ced))} if args.ced else STUDY_CED
+    ced = {**STUDY_CED, **dict(pairs(args.ced))} if args.ced else STUDY_CED
     bulk = read_bulk_density(args.bulk_density) if args.bulk_density else {}
     seeds = [int(s) for s in args.seeds.split(",")]
     jobs = []
     for preset in args.presets.split(","):
         sim = Simulator(preset, config=args.config, workdir=work / preset)
-        for mo, m in _pairs(args.points):
+        for mo, m in pairs(args.points):
             for seed in seeds:
                 p = SimParams(
                     m, ced[mo], period, t_stall, seed=seed, bulk_density=bulk.get(mo, 0.0)

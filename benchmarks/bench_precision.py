@@ -26,11 +26,11 @@ import tempfile
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
+from bench_fidelity import STUDY_CED, pairs  # the sibling script (benchmarks/)
+
 from sandcal.dem import Simulator
 from sandcal.io.labdata import read_bulk_density
 from sandcal.seam import SimParams
-
-STUDY_CED = {0.0: 0.0, 2.0: 5000.0, 4.0: 9000.0}
 
 
 def main() -> int:
@@ -57,7 +57,7 @@ def main() -> int:
             bed_cache=beds,
         ),
     }
-    points = [tuple(float(v) for v in item.split(":")) for item in args.points.split(",")]
+    points = pairs(args.points)
     params = [
         SimParams(m, STUDY_CED[mo], period, t_stall, seed=args.seed, bulk_density=bulk[mo])
         for mo, m in points

@@ -11,3 +11,9 @@ def pytest_sessionfinish(session, exitstatus):
     # that is not a failure of the project.
     if exitstatus == pytest.ExitCode.NO_TESTS_COLLECTED:
         session.exitstatus = pytest.ExitCode.OK
+
+
+@pytest.fixture(scope="module")
+def beds(tmp_path_factory):
+    """One bed cache per test module (the LAMMPS tests), so each bed is filled once."""
+    return tmp_path_factory.mktemp("beds")

@@ -17,12 +17,6 @@ from sandcal.seam import SimParams
 pytestmark = pytest.mark.lammps
 
 
-@pytest.fixture(scope="module")
-def beds(tmp_path_factory):
-    """One bed cache for the whole module, so each bed is filled once."""
-    return tmp_path_factory.mktemp("beds")
-
-
 def smoke(tmp_path, beds, **config) -> Simulator:
     return Simulator("smoke", config=config or None, workdir=tmp_path, bed_cache=beds)
 

@@ -10,12 +10,6 @@ import xarray as xr
 
 from sandcal.dem.steady import SteadyRule, batch_means, steady_span, steady_state, window_stats
 
-
-@pytest.fixture(scope="module")
-def beds(tmp_path_factory):
-    return tmp_path_factory.mktemp("beds")
-
-
 RULE = SteadyRule(t_discard=0.4, batch=0.05, window=4, k=2.0, rtol=0.0, atol=0.0)
 
 

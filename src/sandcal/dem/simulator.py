@@ -223,7 +223,7 @@ class Simulator(Beds):
             "atol": st["atol_rpm"],
             "se_target": rule.se_target,
             "se_inflation": rule.se_inflation,
-            "t_check": rule.t_check - 0.5 * dt,  # see _stage_values
+            "t_check": self.deck_t_check(params),
             "n_max": n_max,
             "thermo_every": batch,
             "dt_fraction": frac,
@@ -255,6 +255,13 @@ class Simulator(Beds):
         t_discard = st["t_discard_warm"] if warm else st["t_discard"]
         return replace(base, t_discard=t_discard, batch=batch)
 
+    def deck_t_check(self, params: SimParams, warm: bool | None = None) -> float:
+        """The rule's ``t_check`` as the deck gets it: half a step early. The
+        deck compares it with ``step * dt``, and printed to 10 digits it may
+        round up past the step that ends the 2W-th batch, which put LAMMPS's
+        first test a batch after the Python rule's; so both test that step first."""
+        return self.rule(params, warm).t_check - 0.5 * cf.timestep(self.cfg, params.dt_scale)[0]
+
     def _start_state(self, params: SimParams) -> tuple[Path, dict]:
         """The restart a run starts from: the settled bed, or the saved end
         state ``params.start`` when it is of this bed (else :class:`StartStateError`)."""
@@ -279,12 +286,7 @@ class Simulator(Beds):
             "stage": st.index,
             "T_stall": float(p.t_stall),
             "w0": 2 * math.pi / p.period,
-            # half a step early: the deck compares t_check with step*dt, and
-            # t_check printed to 10 digits may round up past the step that
-            # ends the 2W-th batch, which put LAMMPS's first test a batch
-            # after the Python rule's (both now test that step first)
-            "t_check": self.rule(p, warm=st.warm).t_check
-            - 0.5 * cf.timestep(self.cfg, p.dt_scale)[0],
+            "t_check": self.deck_t_check(p, warm=st.warm),
             "n_max": self.run_values(p)["n_max"],
             "state_out": os.path.relpath(st.folder / "end.restart.tmp", rundir),
             "period": p.period,

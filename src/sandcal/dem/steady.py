@@ -142,8 +142,8 @@ class SteadyRule:
             s["k"],
             s["rtol"],
             s["atol_rpm"],
-            s.get("se_target", 0.0),
-            s.get("se_inflation", 1.0),
+            s["se_target"],
+            s["se_inflation"],
         )
 
     @property
@@ -218,13 +218,21 @@ def steady_span(b: np.ndarray, rule: SteadyRule) -> tuple[int, bool, float, floa
     first window pair that passed, so the sample starts there and runs to the
     end: ``first = j - 2W`` for the first ``j`` at which ``b[:j]`` passes."""
     w = rule.window
-    if rule.se_target > 0:
-        for j in range(2 * w, b.size + 1):
-            ok, diff, tol = window_test(b[:j], rule)
-            if ok:
-                return j - 2 * w, True, diff, tol
+    j = first_pass(b, rule) if rule.se_target > 0 else None
+    if j is not None:
+        _, diff, tol = window_test(b[:j], rule)
+        return j - 2 * w, True, diff, tol
     ok, diff, tol = window_test(b, rule)
     return max(0, b.size - 2 * w), ok, diff, tol
+
+
+def first_pass(b: np.ndarray, rule: SteadyRule) -> int | None:
+    """The first ``j`` (at least ``2W``) at which the last two windows of
+    ``b[:j]`` agree, as LAMMPS tests after every batch; None if none does."""
+    for j in range(2 * rule.window, b.size + 1):
+        if window_test(b[:j], rule)[0]:
+            return j
+    return None
 
 
 def steady_state(t: np.ndarray, y: np.ndarray, rule: SteadyRule) -> SteadyState:
