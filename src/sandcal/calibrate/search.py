@@ -85,8 +85,12 @@ def solve(
     theta0: Theta | None,
     wet_open: set,
     local: bool = False,
+    ced_hi: float | None = None,
 ) -> Theta:
     """Solve stages 1+2 (jointly) and 3 on the surrogate.
+
+    *ced_hi* is the upper limit of the CED search (``Settings.ced_limit``, the
+    trust region); ``None``: ``settings.ced_max``.
 
     *y* maps ``(moisture, mass, point)`` to target rpm, *ybase* point to the
     reference no-sand rpm, *sig* ``(moisture, mass, point)`` to the total
@@ -135,7 +139,7 @@ def solve(
         th0 = None
         if local and theta0 is not None:
             th0 = (theta0.ced[mo], theta0.bulk.get(mo, settings.bulk_for(mo)))
-        ced[mo], b = solve_wet(S, y, sig, settings, mo, keys, period, t_stall, th0)
+        ced[mo], b = solve_wet(S, y, sig, settings, mo, keys, period, t_stall, th0, ced_hi)
         if b is not None:
             bulk[mo] = b
     return Theta(t_stall, period, ced, bulk)
@@ -163,11 +167,12 @@ def wet_objective(S, y, sig, settings, mo, keys, period, t_stall):
     return f
 
 
-def solve_wet(S, y, sig, settings, mo, keys, period, t_stall, th0=None):
+def solve_wet(S, y, sig, settings, mo, keys, period, t_stall, th0=None, ced_hi=None):
     """Stage 3 at moisture *mo*: the CED [J/m^3] and, where it is calibrated,
     the bulk density [kg/m^3] (else None) minimizing :func:`wet_objective`.
 
-    The CED is searched as ``x = log(1 + CED/100)`` on [0, log(1 + ced_max/100)],
+    The CED is searched as ``x = log(1 + CED/100)`` on [0, log(1 + ced_hi/100)]
+    (*ced_hi*: the trust region's limit, default ``settings.ced_max``),
     the bulk density as ``u = log(bulk/prior)`` within ``bulk_bounds``; a scan of
     the (cheap, surrogate) objective, then Nelder-Mead from its best point.
     *th0* ``(ced, bulk)``: search only near it (the error propagation)."""
@@ -175,7 +180,7 @@ def solve_wet(S, y, sig, settings, mo, keys, period, t_stall, th0=None):
 
     f = wet_objective(S, y, sig, settings, mo, keys, period, t_stall)
     prior = settings.bulk_for(mo)
-    xmax = math.log1p(settings.ced_max / 100.0)
+    xmax = math.log1p(min(settings.ced_max, ced_hi or settings.ced_max) / 100.0)
     if not settings.bulk_calibrated(mo):
         b = prior
 
@@ -298,8 +303,24 @@ class State:
         self.S, self.sigma = self.fit(self.records())
         y, ybase, sig = self.weights()
         self.theta = solve(
-            self.problem, self.S, y, ybase, sig, self.settings, self.theta, self.wet_open
+            self.problem,
+            self.S,
+            y,
+            ybase,
+            sig,
+            self.settings,
+            self.theta,
+            self.wet_open,
+            ced_hi=self.ced_limit(),
         )
+
+    def ced_limit(self) -> float:
+        """The trust region's CED limit (``Settings.ced_limit``) from the runs
+        with moist sand so far."""
+        ceds = [
+            r.params.ced for r in self.records() if r.ok and r.params.mass > 0 and r.params.ced > 0
+        ]
+        return self.settings.ced_limit(ceds)
 
     def fit(self, recs):
         """The surrogate and the DEM noise from the runs *recs*."""

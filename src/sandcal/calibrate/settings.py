@@ -60,6 +60,15 @@ class Settings:
         push the surrogate up).
     ced_max : float
         Upper bound of the CED search [J/m^3].
+    ced_trust : float
+        Trust region of stage 3 [1]: the CED search goes at most this factor
+        above the largest CED run so far with moist sand (at least
+        ``ced_trust * ced_trust_floor``), so the surrogate, linear in the CED,
+        is not extrapolated to a bound where no run has been: a moisture whose
+        first fit wants more cohesion than any run had gets there in steps
+        of this factor, a run at each. 0: no trust region (the whole range).
+    ced_trust_floor : float
+        The smallest CED the trust region counts as "run so far" [J/m^3].
     tol_sigma : float
         A point is re-simulated when the parameters moved its predicted rpm by
         more than ``tol_sigma`` times the DEM noise; the default 1.96*sqrt(2)
@@ -138,6 +147,8 @@ class Settings:
 
     t_stall_guess: float = 5.0
     ced_max: float = 1.0e5
+    ced_trust: float = 3.0
+    ced_trust_floor: float = 1000.0
     tol_sigma: float = 2.77
     min_noise_rpm: float = 0.5
     min_target_se: float = 1.0
@@ -165,6 +176,14 @@ class Settings:
     def bulk_for(self, moisture: float) -> float:
         """Bulk density at *moisture* [kg/m^3], 0 (the simulator's default) if not given."""
         return float(self.bulk_density.get(float(moisture), 0.0))
+
+    def ced_limit(self, run_ceds) -> float:
+        """Upper limit of the CED search [J/m^3] given the CEDs of the moist-sand
+        runs so far (``ced_trust``): ``ced_max`` without runs or a trust region."""
+        ceds = [float(c) for c in run_ceds]
+        if self.ced_trust <= 0 or not ceds:
+            return self.ced_max
+        return min(self.ced_max, self.ced_trust * max(max(ceds), self.ced_trust_floor))
 
 
 def soft_l1(z: float, c: float) -> float:

@@ -29,7 +29,20 @@ def parameter_errors(st: State):
     if st.theta_fixed:  # verified: the answer the table was run at
         theta = st.theta
     else:
-        theta = solve(st.problem, st.S, y, ybase, sig, sets, st.theta, st.wet_open)
+        theta = solve(
+            st.problem, st.S, y, ybase, sig, sets, st.theta, st.wet_open, ced_hi=st.ced_limit()
+        )
+    limit = st.ced_limit()
+    for m, e in theta.ced.items():
+        if m > 0 and 0.99 * limit <= e < 0.99 * sets.ced_max:
+            log.warning(
+                "CED at %g %% is at the trust region's limit (%g J/m^3, %g times the largest "
+                "CED run): the search stopped before it bracketed the CED; calibrate again "
+                "(the cache keeps every run) or with a larger --max-runs",
+                m,
+                limit,
+                sets.ced_trust,
+            )
     names = [("t_stall", p) for p in st.problem.points] + [("period", p) for p in st.problem.points]
     names += [("ced", m) for m in st.problem.moistures]
     bulk_m = [m for m in st.problem.moistures if m in theta.bulk]
@@ -230,8 +243,9 @@ def flag_undefined(theta, se: dict, settings) -> list[str]:
     for m, e in theta.ced.items():
         if m > 0 and e >= 0.99 * settings.ced_max:
             log.warning(
-                "CED at %g %% is at the search bound (%g J/m^3): the model cannot slow "
-                "the sand enough; its standard error is undefined",
+                "CED at %g %% is at the search bound (%g J/m^3): the fit takes the most "
+                "cohesion the search allows (the model slows the paddle too little below it, "
+                "or its response to CED is flat or jumps there); its standard error is undefined",
                 m,
                 settings.ced_max,
             )
