@@ -52,3 +52,55 @@ def test_the_ced_search_stops_at_the_trust_limit_and_reaches_the_optimum_without
     # and within the limit, where the optimum lies inside, the limit changes nothing
     assert _solve(1e5) == pytest.approx(_solve(None), rel=1e-9)
     assert math.isfinite(ced)
+
+
+class Recording:
+    """The stand-in, with every run's parameters in call order."""
+
+    def __init__(self, sim):
+        self.sim, self.calls = sim, []
+
+    def identity(self):
+        return self.sim.identity()
+
+    def estimate_cost(self, p):
+        return self.sim.estimate_cost(p)
+
+    def __call__(self, p):
+        self.calls.append(p)
+        return self.sim(p)
+
+
+def _steps(calls):
+    """Each moist run's CED over the largest CED run before it (the first: inf)."""
+    seen, out = [], []
+    for p in calls:
+        if p.mass > 0 and p.ced > 0:
+            out.append(p.ced / max(max(seen, default=0.0), Settings().ced_trust_floor))
+            seen.append(p.ced)
+    return out, seen
+
+
+def test_a_stand_in_calibration_climbs_to_a_large_ced_in_steps_of_the_trust_factor():
+    from dataclasses import replace
+
+    from sandcal.calibrate import calibrate
+    from sandcal.standin import DEFAULT_TRUTH, StandIn, make_targets
+
+    # at 4 % the true CED is 60,000 J/m^3: 7.5 times the 2 % one, beyond one step
+    truth = replace(DEFAULT_TRUTH, ced={0.0: 0.0, 2.0: 8000.0, 4.0: 60_000.0})
+    targets = make_targets(StandIn(), truth, seed=3)
+    # without the trust region the search jumps from the 2 % CED far beyond 3x
+    free = Recording(StandIn())
+    calibrate(targets, free, settings=Settings(max_runs=120, ced_trust=0.0))
+    assert max(_steps(free.calls)[0][1:]) > 4.0
+    sim = Recording(StandIn())
+    settings = Settings(max_runs=120)
+    result = calibrate(targets, sim, settings=settings)
+    steps, seen = _steps(sim.calls)
+    # each run is at most ced_trust x the largest CED run before it
+    assert max(steps[1:]) <= settings.ced_trust * 1.01, steps
+    # more than one step was needed, and the search got there
+    assert max(seen) > 3 * 8000.0
+    est, se = float(result.ced.sel(moisture=4.0)), float(result.ced_se.sel(moisture=4.0))
+    assert abs(est - 60_000.0) < 3 * se, (est, se)
