@@ -37,8 +37,9 @@ def parameter_errors(st: State):
         if m > 0 and 0.99 * limit <= e < 0.99 * sets.ced_max:
             log.warning(
                 "CED at %g %% is at the trust region's limit (%g J/m^3, %g times the largest "
-                "CED run): the search stopped before it bracketed the CED; calibrate again "
-                "(the cache keeps every run) or with a larger --max-runs",
+                "CED run): no run has been made at this CED, the surrogate extrapolates to it; "
+                "a verification round (--verify-rounds 1 or more) runs the points there and "
+                "lets the search go further",
                 m,
                 limit,
                 sets.ced_trust,
