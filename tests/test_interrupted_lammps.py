@@ -11,6 +11,7 @@ import time
 
 import pytest
 
+from _recorder import Recorder
 from sandcal.calibrate.runner import RunCache, run_key
 from sandcal.errors import Interrupted
 from sandcal.seam import SimParams
@@ -41,23 +42,6 @@ class Killer(threading.Thread):
                 except psutil.Error:  # gone meanwhile
                     continue
             time.sleep(0.02)
-
-
-class Recorder:
-    """The LAMMPS simulator, remembering the parameters of every call."""
-
-    def __init__(self, sim):
-        self.sim, self.calls = sim, []
-
-    def identity(self):
-        return self.sim.identity()
-
-    def estimate_cost(self, p):
-        return self.sim.estimate_cost(p)
-
-    def __call__(self, p):
-        self.calls.append(p)
-        return self.sim(p)
 
 
 @pytest.mark.parametrize("sig", [signal.SIGKILL, signal.SIGTERM, signal.SIGINT])

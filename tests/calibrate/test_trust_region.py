@@ -8,6 +8,7 @@ import math
 
 import pytest
 
+from _recorder import Recorder
 from sandcal.calibrate.search import solve_wet
 from sandcal.calibrate.settings import Settings
 
@@ -54,23 +55,6 @@ def test_the_ced_search_stops_at_the_trust_limit_and_reaches_the_optimum_without
     assert math.isfinite(ced)
 
 
-class Recording:
-    """The stand-in, with every run's parameters in call order."""
-
-    def __init__(self, sim):
-        self.sim, self.calls = sim, []
-
-    def identity(self):
-        return self.sim.identity()
-
-    def estimate_cost(self, p):
-        return self.sim.estimate_cost(p)
-
-    def __call__(self, p):
-        self.calls.append(p)
-        return self.sim(p)
-
-
 def _steps(calls):
     """Each moist run's CED over the largest CED run before it (the first: inf)."""
     seen, out = [], []
@@ -91,10 +75,10 @@ def test_a_stand_in_calibration_climbs_to_a_large_ced_in_steps_of_the_trust_fact
     truth = replace(DEFAULT_TRUTH, ced={0.0: 0.0, 2.0: 8000.0, 4.0: 60_000.0})
     targets = make_targets(StandIn(), truth, seed=3)
     # without the trust region the search jumps from the 2 % CED far beyond 3x
-    free = Recording(StandIn())
+    free = Recorder(StandIn())
     calibrate(targets, free, settings=Settings(max_runs=120, ced_trust=0.0))
     assert max(_steps(free.calls)[0][1:]) > 4.0
-    sim = Recording(StandIn())
+    sim = Recorder(StandIn())
     settings = Settings(max_runs=120)
     result = calibrate(targets, sim, settings=settings)
     steps, seen = _steps(sim.calls)
