@@ -26,13 +26,11 @@ def parameter_errors(st: State):
     scaled by sqrt(max(1, reduced chi^2)) of each stage."""
     y, ybase, sig = st.weights()
     sets = st.settings
+    limit = st.ced_limit()
     if st.theta_fixed:  # verified: the answer the table was run at
         theta = st.theta
     else:
-        theta = solve(
-            st.problem, st.S, y, ybase, sig, sets, st.theta, st.wet_open, ced_hi=st.ced_limit()
-        )
-    limit = st.ced_limit()
+        theta = solve(st.problem, st.S, y, ybase, sig, sets, st.theta, st.wet_open, ced_hi=limit)
     for m, e in theta.ced.items():
         if m > 0 and 0.99 * limit <= e < 0.99 * sets.ced_max:
             log.warning(
