@@ -64,7 +64,12 @@ def main() -> int:
     ap.add_argument("--t-max", type=float, default=8.0)
     ap.add_argument("--span", type=float, default=0.5, help="window of the printed means [s]")
     ap.add_argument("--points", default="0:10,2:7.5,4:10", help="moisture:mass,...")
-    ap.add_argument("--drive", default="0.18993,2.225", help="period [s],T_stall [N m]")
+    ap.add_argument(
+        "--drive",
+        action="append",
+        default=None,
+        help="period [s],T_stall [N m]; repeatable, the drives run on the same beds side by side",
+    )
     ap.add_argument("--seeds", default="1")
     ap.add_argument(
         "--unheld",
@@ -83,7 +88,7 @@ def main() -> int:
     ap.add_argument("--json", default=None)
     args = ap.parse_args()
     work = Path(args.workdir or tempfile.mkdtemp(prefix="bench_drift_"))
-    period, t_stall = (float(v) for v in args.drive.split(","))
+    drives = [tuple(float(v) for v in d.split(",")) for d in (args.drive or ["0.18993,2.225"])]
     bulk = read_bulk_density("labdata/bulk_density.csv")
     cfg = {"steady": {"t_max": args.t_max, "se_target": 1e-6}}
     cfg["numerics"] = {"hold_axis": not args.unheld}
@@ -92,10 +97,11 @@ def main() -> int:
         sec, name = key.split(".", 1)
         cfg.setdefault(sec, {})[name] = float(value)
     sim = Simulator(args.preset, config=cfg, workdir=work)
-    plain = Simulator(args.preset).rule(SimParams(1.0, 0.0, period, t_stall))
+    plain = Simulator(args.preset).rule(SimParams(1.0, 0.0, *drives[0]))
     points = pairs(args.points)
     jobs = [
         (mo, SimParams(m, STUDY_CED[mo], period, t_stall, seed=int(s), bulk_density=bulk[mo]))
+        for period, t_stall in drives
         for mo, m in points
         for s in args.seeds.split(",")
     ]
@@ -120,6 +126,8 @@ def main() -> int:
             "moisture": mo,
             "mass": p.mass,
             "seed": p.seed,
+            "period": p.period,
+            "t_stall": p.t_stall,
             "status": res.status,
             "reason": res.reason,
             "t_end": float(t[-1]),
@@ -134,8 +142,9 @@ def main() -> int:
 
     with ThreadPoolExecutor(args.workers) as ex:
         rows = list(ex.map(one, jobs))
-    print(f"{args.preset}, drive {period} s / {t_stall} N m, runs to {args.t_max} s")
+    print(f"{args.preset}, runs to {args.t_max} s")
     for r in rows:
+        print(f"drive {r['period']} s / {r['t_stall']} N m:", end=" ")
         means = " ".join(f"{v:.0f}" for v in r["means"])
         print(
             f"{r['moisture']:3g} % {r['mass']:5g} kg seed {r['seed']}: today's rule stops at "
