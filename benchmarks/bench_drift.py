@@ -28,6 +28,7 @@ from pathlib import Path
 
 import numpy as np
 import xarray as xr
+from _settings import add_set_option, settings  # benchmarks/
 from bench_fidelity import STUDY_CED, pairs  # the sibling script (benchmarks/)
 
 from sandcal.dem import Simulator
@@ -76,13 +77,7 @@ def main() -> int:
         action="store_true",
         help="numerics.hold_axis = false: the impeller's own inertia, which tilts after ~2.5 s",
     )
-    ap.add_argument(
-        "--set",
-        action="append",
-        default=[],
-        metavar="SECTION.KEY=VALUE",
-        help="a DEM setting over the preset's (e.g. impeller.clearance=0.015), repeatable",
-    )
+    add_set_option(ap)
     ap.add_argument("--workers", type=int, default=1)
     ap.add_argument("--workdir", default=None)
     ap.add_argument("--json", default=None)
@@ -92,10 +87,7 @@ def main() -> int:
     bulk = read_bulk_density("labdata/bulk_density.csv")
     cfg = {"steady": {"t_max": args.t_max, "se_target": 1e-6}}
     cfg["numerics"] = {"hold_axis": not args.unheld}
-    for item in args.set:
-        key, value = item.split("=", 1)
-        sec, name = key.split(".", 1)
-        cfg.setdefault(sec, {})[name] = float(value)
+    settings(args.set, cfg)
     sim = Simulator(args.preset, config=cfg, workdir=work)
     plain = Simulator(args.preset).rule(SimParams(1.0, 0.0, *drives[0]))
     points = pairs(args.points)

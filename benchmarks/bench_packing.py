@@ -31,6 +31,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from _settings import add_set_option, settings  # benchmarks/
 
 from sandcal.dem import Simulator, engine
 from sandcal.dem import config as cf
@@ -69,13 +70,14 @@ def main() -> int:
     ap.add_argument("--bulk-density", type=float, default=0.0, help="fill at this bulk density")
     ap.add_argument("--workdir", default=None)
     ap.add_argument("--json", default=None, help="also write the results here")
+    add_set_option(ap)
     args = ap.parse_args()
     work = Path(args.workdir or tempfile.mkdtemp(prefix="bench_packing_"))
     masses = [float(m) for m in args.masses.split(",")]
     seeds = [int(s) for s in args.seeds.split(",")]
     out = []
     for preset in args.presets.split(","):
-        sim = Simulator(preset, workdir=work / preset)
+        sim = Simulator(preset, config=settings(args.set) or None, workdir=work / preset)
         R = sim.cfg["drum"]["diameter"] / 2
         phis = []
         for m in masses:
@@ -92,6 +94,7 @@ def main() -> int:
                 phis.append(phi)
                 row = {
                     "preset": preset,
+                    "set": args.set,
                     "mass_kg": m,
                     "seed": seed,
                     "n_sand": int(len(z)),

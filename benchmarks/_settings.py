@@ -1,0 +1,35 @@
+"""``--set SECTION.KEY=VALUE``: DEM settings over a preset's, for the benchmark scripts."""
+
+from __future__ import annotations
+
+import argparse
+
+
+def add_set_option(ap: argparse.ArgumentParser) -> None:
+    """Add the repeatable ``--set`` option to *ap*."""
+    ap.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="SECTION.KEY=VALUE",
+        help="a DEM setting over the preset's (e.g. impeller.clearance=0.015), repeatable",
+    )
+
+
+def settings(items: list[str], cfg: dict | None = None) -> dict:
+    """*cfg* (a new dict if None) with each ``SECTION.KEY=VALUE`` of *items* set,
+    the value as a float."""
+    cfg = {} if cfg is None else cfg
+    for item in items:
+        key, sep, value = item.partition("=")
+        sec, dot, name = key.partition(".")
+        try:
+            if not (sep and dot and sec and name):
+                raise ValueError
+            number = float(value)
+        except ValueError:
+            raise SystemExit(
+                f"--set {item!r}: expected SECTION.KEY=VALUE, VALUE a number"
+            ) from None
+        cfg.setdefault(sec, {})[name] = number
+    return cfg
