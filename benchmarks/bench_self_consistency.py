@@ -89,6 +89,8 @@ def run(args) -> dict:
         bulk_density=truth.bulk_density if args.fixed_bulk else prior,
         calibrate_bulk=not args.fixed_bulk,
         max_runs=args.max_runs,
+        verify_rounds=args.verify_rounds,
+        verify_seeds=args.verify_seeds,
     )
     ds = calibrate(
         targets, sim, masses=masses, cache=work / "runs", workers=args.workers, settings=settings
@@ -181,6 +183,16 @@ def main(argv=None) -> int:
         type=float,
         default=0.88,
         help="true moist bulk density / the table's (the prior centre) [1]",
+    )
+    ap.add_argument(
+        "--verify-rounds",
+        type=int,
+        default=2,
+        help="verification rounds, as sandcal calibrate's option (default 2, its default; "
+        "the checks recorded up to commit 27f2e64 ran with 0)",
+    )
+    ap.add_argument(
+        "--verify-seeds", type=int, default=2, help="as sandcal calibrate's option (default 2)"
     )
     ap.add_argument(
         "--fixed-bulk",
