@@ -33,3 +33,16 @@ def settings(items: list[str], cfg: dict | None = None) -> dict:
             ) from None
         cfg.setdefault(sec, {})[name] = number
     return cfg
+
+
+def drive(text: str) -> tuple[float, float]:
+    """``PERIOD,T_STALL`` ([s], [N m]) of a ``--drive`` option as two positive numbers."""
+    try:
+        period, t_stall = (float(v) for v in text.split(","))
+        if not (period > 0 and t_stall > 0):
+            raise ValueError
+    except ValueError:
+        raise SystemExit(
+            f"--drive {text!r}: expected PERIOD,T_STALL, two positive numbers [s],[N m]"
+        ) from None
+    return period, t_stall

@@ -28,7 +28,7 @@ from pathlib import Path
 
 import numpy as np
 import xarray as xr
-from _settings import add_set_option, settings  # benchmarks/
+from _settings import add_set_option, drive, settings  # benchmarks/
 from bench_fidelity import STUDY_CED, pairs  # the sibling script (benchmarks/)
 
 from sandcal.dem import Simulator
@@ -83,7 +83,7 @@ def main() -> int:
     ap.add_argument("--json", default=None)
     args = ap.parse_args()
     work = Path(args.workdir or tempfile.mkdtemp(prefix="bench_drift_"))
-    drives = [tuple(float(v) for v in d.split(",")) for d in (args.drive or ["0.18993,2.225"])]
+    drives = [drive(d) for d in (args.drive or ["0.18993,2.225"])]
     bulk = read_bulk_density("labdata/bulk_density.csv")
     cfg = {"steady": {"t_max": args.t_max, "se_target": 1e-6}}
     cfg["numerics"] = {"hold_axis": not args.unheld}

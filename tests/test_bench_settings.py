@@ -43,3 +43,10 @@ def test_set_items_go_over_a_given_config(mod):
 def test_a_malformed_item_exits_with_its_text(mod, bad):
     with pytest.raises(SystemExit, match="SECTION.KEY=VALUE"):
         mod.settings([bad])
+
+
+def test_a_drive_is_two_positive_numbers(mod):
+    assert mod.drive("0.2657,2.2") == (0.2657, 2.2)
+    for bad in ("0.2657", "0.2657,2.2,1", "a,b", "-0.1,2.2", "0.2,0"):
+        with pytest.raises(SystemExit, match="PERIOD,T_STALL"):
+            mod.drive(bad)
