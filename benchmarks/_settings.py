@@ -1,4 +1,5 @@
-"""``--set SECTION.KEY=VALUE``: DEM settings over a preset's, for the benchmark scripts."""
+"""Options shared by the benchmark scripts: ``--set SECTION.KEY=VALUE`` (DEM settings
+over a preset's) and ``--drive PERIOD,T_STALL``."""
 
 from __future__ import annotations
 

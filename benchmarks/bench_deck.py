@@ -24,6 +24,8 @@ import re
 import tempfile
 from pathlib import Path
 
+from _settings import drive  # benchmarks/
+
 from sandcal.dem import Simulator
 from sandcal.seam import SimParams
 
@@ -68,7 +70,7 @@ def main() -> int:
     ap.add_argument("--workdir", default=None)
     args = ap.parse_args()
     work = Path(args.workdir or tempfile.mkdtemp(prefix="bench_deck_"))
-    period, t_stall = (float(v) for v in args.drive.split(","))
+    period, t_stall = drive(args.drive)
     p = SimParams(args.mass, 0.0, period, t_stall, seed=1, bulk_density=1550.0)
     variants = args.variants.split(",")
     best: dict[str, dict] = {}

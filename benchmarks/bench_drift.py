@@ -136,9 +136,9 @@ def main() -> int:
         rows = list(ex.map(one, jobs))
     print(f"{args.preset}, runs to {args.t_max} s")
     for r in rows:
-        print(f"drive {r['period']} s / {r['t_stall']} N m:", end=" ")
         means = " ".join(f"{v:.0f}" for v in r["means"])
         print(
+            f"drive {r['period']} s / {r['t_stall']} N m: "
             f"{r['moisture']:3g} % {r['mass']:5g} kg seed {r['seed']}: today's rule stops at "
             f"{r['today_stop_s']:.2f} s with {r['today_rpm']:.1f} rpm; second half "
             f"{r['last_half_rpm']:.1f} rpm, slope {r['late_slope_rpm_per_s']:+.1f} ± "

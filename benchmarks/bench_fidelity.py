@@ -28,6 +28,7 @@ from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
+from _settings import drive  # benchmarks/
 from bench_packing import bed_positions, packing  # the sibling script (benchmarks/)
 
 from sandcal.dem import Simulator
@@ -56,7 +57,7 @@ def main() -> int:
     ap.add_argument("--json", default=None)
     args = ap.parse_args()
     work = Path(args.workdir or tempfile.mkdtemp(prefix="bench_fidelity_"))
-    period, t_stall = (float(v) for v in args.drive.split(","))
+    period, t_stall = drive(args.drive)
     ced = {**STUDY_CED, **dict(pairs(args.ced))} if args.ced else STUDY_CED
     bulk = read_bulk_density(args.bulk_density) if args.bulk_density else {}
     seeds = [int(s) for s in args.seeds.split(",")]

@@ -26,6 +26,7 @@ import tempfile
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
+from _settings import drive  # benchmarks/
 from bench_fidelity import STUDY_CED, pairs  # the sibling script (benchmarks/)
 
 from sandcal.dem import Simulator
@@ -45,7 +46,7 @@ def main() -> int:
     ap.add_argument("--json", default=None)
     args = ap.parse_args()
     work = Path(args.workdir or tempfile.mkdtemp(prefix="bench_precision_"))
-    period, t_stall = (float(v) for v in args.drive.split(","))
+    period, t_stall = drive(args.drive)
     bulk = read_bulk_density("labdata/bulk_density.csv")
     beds = work / "beds"  # one bed per point, shared by both rules
     sims = {
