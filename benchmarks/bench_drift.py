@@ -77,6 +77,13 @@ def main() -> int:
         action="store_true",
         help="numerics.hold_axis = false: the impeller's own inertia, which tilts after ~2.5 s",
     )
+    ap.add_argument(
+        "--bulk-density",
+        action="append",
+        default=[],
+        metavar="MOISTURE:KG_M3",
+        help="the bulk density at a moisture instead of the table's (repeatable)",
+    )
     add_set_option(ap)
     ap.add_argument("--workers", type=int, default=1)
     ap.add_argument("--workdir", default=None)
@@ -85,6 +92,12 @@ def main() -> int:
     work = Path(args.workdir or tempfile.mkdtemp(prefix="bench_drift_"))
     drives = [drive(d) for d in (args.drive or ["0.18993,2.225"])]
     bulk = read_bulk_density("labdata/bulk_density.csv")
+    for item in args.bulk_density:
+        try:
+            mo, rho = (float(v) for v in item.split(":"))
+        except ValueError:
+            ap.error(f"--bulk-density {item!r}: expected MOISTURE:KG_M3, e.g. 0:1400")
+        bulk[mo] = rho
     cfg = {"steady": {"t_max": args.t_max, "se_target": 1e-6}}
     cfg["numerics"] = {"hold_axis": not args.unheld}
     settings(args.set, cfg)

@@ -221,6 +221,7 @@ def _calibration_inputs(
     seed=1,
     bulk_density=None,
     calibrate_bulk=True,
+    calibrate_dry_bulk=False,
     staged=False,
     verify_rounds=0,
     verify_seeds=1,
@@ -265,6 +266,7 @@ def _calibration_inputs(
             bulk_density, moistures if moistures is not None else targets["moisture"].values
         ),
         calibrate_bulk=bool(calibrate_bulk),
+        calibrate_dry_bulk=bool(calibrate_dry_bulk),
         staged=bool(staged),
         verify_rounds=int(verify_rounds),
         verify_seeds=int(verify_seeds),
@@ -301,6 +303,7 @@ def calibrate(
     seed: int = 1,
     bulk_density: PathLike | None = None,
     calibrate_bulk: bool = True,
+    calibrate_dry_bulk: bool = False,
     staged: bool = False,
     verify_rounds: int = 2,
     verify_seeds: int = 2,
@@ -318,7 +321,9 @@ def calibrate(
     nothing. *bulk_density* is the CSV of the bulk density per moisture
     (default ``labdata/bulk_density.csv``, where it exists): with
     *calibrate_bulk* (the default) the moist values are the centres of a prior
-    and are calibrated with the CED, else they are fixed inputs. *staged* runs
+    and are calibrated with the CED, else they are fixed inputs; with
+    *calibrate_dry_bulk* the dry value is calibrated too, in stages 1+2
+    (``Settings.calibrate_dry_bulk``). *staged* runs
     the points of one bed as one simulation with the drive stepped up
     (``Settings.staged``); *verify_rounds* runs the table's points at the final
     parameters (``Settings.verify_rounds``), those in contact on *verify_seeds*
@@ -349,6 +354,7 @@ def calibrate(
         seed=seed,
         bulk_density=bulk_density,
         calibrate_bulk=calibrate_bulk,
+        calibrate_dry_bulk=calibrate_dry_bulk,
         staged=staged,
         verify_rounds=verify_rounds,
         verify_seeds=verify_seeds,

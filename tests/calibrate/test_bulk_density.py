@@ -153,3 +153,73 @@ def test_a_ced_at_zero_gets_an_upper_limit_and_words():
     text = summary(ds)
     assert "CED at 2 % is not identified: consistent with 0" in text
     assert f"below {up:.0f} J/m^3" in text and "--fixed-bulk-density" in text
+
+
+#: a dry bed that stands looser (higher) in the stirred drum than the poured table's
+DRY_TRUTH = Truth(
+    DEFAULT_TRUTH.period,
+    DEFAULT_TRUTH.t_stall,
+    DEFAULT_TRUTH.ced,
+    {0.0: 1400.0, 2.0: 1200.0, 4.0: 1150.0},  # dry: 10 % below the table's 1550
+)
+
+
+@pytest.fixture(scope="module")
+def dry_targets():
+    return make_targets(SIM, DRY_TRUTH, seed=0)
+
+
+@pytest.fixture(scope="module")
+def dry_calibrated(dry_targets):
+    sets = Settings(bulk_density=PRIOR, calibrate_bulk=True, calibrate_dry_bulk=True)
+    return calibrate(dry_targets, SIM, settings=sets)
+
+
+def test_the_dry_bulk_density_is_recovered_in_stages_1_and_2(dry_calibrated):
+    """With ``calibrate_dry_bulk`` the dry bed's height is a parameter of stages
+    1+2, shared by every pressure point: it and the stall torques recover the
+    truth within 3 standard errors, and the runs carry it (rounded)."""
+    from sandcal.calibrate.search import BULK_STEP
+
+    ds = dry_calibrated
+    assert ds["bulk_density_calibrated"].values.tolist() == [1, 1, 1]
+    row = ds.sel(moisture=0.0)
+    est, se = float(row.bulk_density), float(row.bulk_density_se)
+    assert np.isfinite(se) and se > 0
+    assert abs(est - DRY_TRUTH.bulk_density[0.0]) < 3 * se, (est, se)
+    for p, true in DRY_TRUTH.t_stall.items():
+        t, t_se = float(ds.t_stall.sel(point=p)), float(ds.t_stall_se.sel(point=p))
+        assert abs(t - true) < 3 * t_se, (p, t, t_se, true)
+    dry_runs = ds["sim_bulk_density"].values[
+        (ds["sim_mass"].values > 0) & (ds["sim_ced"].values == 0)
+    ]
+    assert np.allclose(dry_runs / BULK_STEP, np.round(dry_runs / BULK_STEP))
+    assert len(set(dry_runs.tolist())) > 1  # the search moved the dry bed
+    assert json_list(ds.attrs["at_search_bound"]) == []
+    assert f"(prior {PRIOR[0.0]:.0f})" in summary(ds)
+
+
+def test_a_dry_bed_fixed_at_the_table_biases_the_stall_torques(dry_targets, dry_calibrated):
+    """The same targets with the dry bulk density held at the (too dense) table:
+    the dry bed stands too low, so the stall torques make up for it and land
+    more than 3 standard errors off the truth, with a chi^2 that does not show
+    it (a taller bed and a weaker motor slow the paddle alike). The joint
+    calibration's stall torques are wider (they trade off against the bed's
+    height) and honest: within 3 standard errors."""
+    fixed = calibrate(dry_targets, SIM, settings=Settings(bulk_density=PRIOR, calibrate_bulk=True))
+    assert float(fixed.bulk_density.sel(moisture=0.0)) == PRIOR[0.0]
+
+    def worst_z(ds):
+        return max(
+            abs(float(ds.t_stall.sel(point=p)) - t) / float(ds.t_stall_se.sel(point=p))
+            for p, t in DRY_TRUTH.t_stall.items()
+        )
+
+    assert worst_z(fixed) > 3.0 > worst_z(dry_calibrated)
+    for p in DRY_TRUTH.t_stall:
+        assert float(dry_calibrated.t_stall_se.sel(point=p)) > float(fixed.t_stall_se.sel(point=p))
+
+    def chi2_dry(ds):
+        return json_list(ds.attrs["chi2_reduced"])["dry"]
+
+    assert chi2_dry(fixed) < 1.5  # the bias does not show in the fit

@@ -102,31 +102,18 @@ def solve(
         per = {p: period_for(ybase[p], t[p], S.c(p) if S else 0.0) for p in pts}
         bulk = {m: settings.bulk_for(m) for m in problem.moistures if settings.bulk_calibrated(m)}
         return Theta(t, per, {m: 0.0 for m in problem.moistures}, bulk)
-    t_stall, period = {}, {}
     dry = [k for k in y if k[0] == 0.0 and k[1] > 0]
-    for p in pts:
-        c = S.c(p)
-        keys = [k for k in dry if k[2] == p]
-        lo = max(c * omega(ybase[p]) * 1.02, 1e-6)
-        b0 = settings.bulk_for(0.0)
-        tmax = max(S.torque0(0.0, k[1], 0.0, b0) for k in keys) if keys else settings.t_stall_guess
-        hi = max(lo * 10, 20.0 * tmax, 4 * settings.t_stall_guess)
-
-        def obj(x, p=p, c=c, keys=keys, b0=b0):
-            t = math.exp(x)
-            per = period_for(ybase[p], t, c)
-            return sum(((S.rpm(0.0, k[1], 0.0, per, t, p, b0) - y[k]) / sig[k]) ** 2 for k in keys)
-
-        if local and theta0 is not None:
-            x0 = math.log(theta0.t_stall[p])
-            x = _minimize_1d(obj, max(x0 - 0.15, math.log(lo)), x0 + 0.15, n_scan=7)
-        elif keys:
-            x = _minimize_1d(obj, math.log(lo), math.log(hi))
-        else:
-            x = math.log(settings.t_stall_guess)
-        t_stall[p] = math.exp(x)
-        period[p] = period_for(ybase[p], t_stall[p], c)
     ced, bulk = {0.0: 0.0}, {}
+    if dry and settings.bulk_calibrated(0.0):
+        b0 = theta0.bulk.get(0.0) if theta0 is not None else None
+        t_stall, period, bulk[0.0] = solve_dry_bulk(
+            S, y, ybase, sig, settings, pts, dry, theta0, b0 if local else None
+        )
+    else:
+        b = settings.bulk_for(0.0)
+        t_stall, period, _ = solve_dry(S, y, ybase, sig, settings, pts, dry, b, theta0, local)
+        if settings.bulk_calibrated(0.0):
+            bulk[0.0] = b
     for mo in problem.moistures:
         if mo == 0.0:
             continue
@@ -143,6 +130,68 @@ def solve(
         if b is not None:
             bulk[mo] = b
     return Theta(t_stall, period, ced, bulk)
+
+
+def solve_dry(S, y, ybase, sig, settings, pts, dry, b0, theta0=None, local=False, n_scan=48):
+    """Stages 1+2 at the dry bulk density *b0*: per point the stall torque that
+    minimizes the dry points' chi^2 with the period eliminated by (2).
+
+    Returns ``(t_stall, period, chi2)``: dicts by point and the summed chi^2."""
+    t_stall, period, tot = {}, {}, 0.0
+    for p in pts:
+        c = S.c(p)
+        keys = [k for k in dry if k[2] == p]
+        lo = max(c * omega(ybase[p]) * 1.02, 1e-6)
+        tmax = max(S.torque0(0.0, k[1], 0.0, b0) for k in keys) if keys else settings.t_stall_guess
+        hi = max(lo * 10, 20.0 * tmax, 4 * settings.t_stall_guess)
+
+        def obj(x, p=p, c=c, keys=keys):
+            t = math.exp(x)
+            per = period_for(ybase[p], t, c)
+            return sum(((S.rpm(0.0, k[1], 0.0, per, t, p, b0) - y[k]) / sig[k]) ** 2 for k in keys)
+
+        if local and theta0 is not None:
+            x0 = math.log(theta0.t_stall[p])
+            x = _minimize_1d(obj, max(x0 - 0.15, math.log(lo)), x0 + 0.15, n_scan=7)
+        elif keys:
+            x = _minimize_1d(obj, math.log(lo), math.log(hi), n_scan=n_scan)
+        else:
+            x = math.log(settings.t_stall_guess)
+        t_stall[p] = math.exp(x)
+        period[p] = period_for(ybase[p], t_stall[p], c)
+        tot += obj(x) if keys else 0.0
+    return t_stall, period, tot
+
+
+def solve_dry_bulk(S, y, ybase, sig, settings, pts, dry, theta0=None, b_near=None):
+    """Stages 1+2 with the dry bulk density calibrated (``calibrate_dry_bulk``):
+    the bed height of the dry sand is one parameter shared by every point, so
+    the per-point stall-torque solves are nested in a 1-D search over
+    ``u = log(bulk / prior)`` within ``bulk_bounds``, with the Gaussian prior
+    ``((bulk - prior) / (bulk_prior_rel prior))^2`` added to the chi^2.
+
+    *b_near*: search only near it (the error propagation), each stall torque
+    near *theta0*'s. Returns ``(t_stall, period, bulk)``."""
+    prior = settings.bulk_for(0.0)
+    sd = settings.bulk_prior_rel * prior
+    ulo, uhi = (math.log(v) for v in settings.bulk_bounds)
+    local = b_near is not None and theta0 is not None
+    n_inner = 24
+
+    def inner(u):
+        b = prior * math.exp(u)
+        return solve_dry(S, y, ybase, sig, settings, pts, dry, b, theta0, local, n_scan=n_inner)
+
+    def obj(u):
+        return inner(u)[2] + ((prior * math.exp(u) - prior) / sd) ** 2
+
+    if local:
+        u0 = math.log(b_near / prior)
+        u = _minimize_1d(obj, max(u0 - 0.05, ulo), min(u0 + 0.05, uhi), n_scan=5)
+    else:
+        u = _minimize_1d(obj, ulo, uhi, n_scan=15)
+    t_stall, period, _ = inner(u)
+    return t_stall, period, prior * math.exp(u)
 
 
 def wet_objective(S, y, sig, settings, mo, keys, period, t_stall):

@@ -103,8 +103,15 @@ class Settings:
         Calibrate the bulk density of each moist moisture jointly with its CED
         (stage 3), with a Gaussian prior centred on ``bulk_density`` of relative
         standard deviation ``bulk_prior_rel``. The dry bulk density stays the
-        input (it is the reference that sets where the dry paddle first feels
-        the sand). False: the bulk densities are fixed inputs.
+        input unless ``calibrate_dry_bulk``. False: the moist bulk densities are
+        fixed inputs.
+    calibrate_dry_bulk : bool
+        Calibrate the dry bulk density too, in stages 1+2, with the same kind
+        of prior (centre ``bulk_density[0]``): the height at which a dry bed of
+        a given mass stands in the stirred drum, which decides how deep the
+        paddle dips into it. It is one parameter shared by every pressure
+        point, so the per-point stall-torque solves are nested in a 1-D search
+        over it (:func:`search.solve_dry_bulk`). False (the default): the input.
     bulk_prior_rel : float
         Relative standard deviation of the bulk-density prior [1]: 0.10 covers
         the published bulking of fine and medium sands (15-30 % at 2-4 %
@@ -160,6 +167,7 @@ class Settings:
     robust_scale: float = 2.0
     bulk_density: dict = field(default_factory=dict)
     calibrate_bulk: bool = False
+    calibrate_dry_bulk: bool = False
     bulk_prior_rel: float = 0.10
     bulk_bounds: tuple = (0.6, 1.25)
     staged: bool = False
@@ -169,9 +177,10 @@ class Settings:
     seed_band: tuple = (0.2, 0.9)
 
     def bulk_calibrated(self, moisture: float) -> bool:
-        """Whether the bulk density at *moisture* is calibrated (a moist
-        moisture with a prior centre, and ``calibrate_bulk``)."""
-        return self.calibrate_bulk and moisture > 0 and self.bulk_for(moisture) > 0
+        """Whether the bulk density at *moisture* is calibrated: a prior centre,
+        and ``calibrate_bulk`` (moist sand) or ``calibrate_dry_bulk`` (dry)."""
+        on = self.calibrate_bulk if moisture > 0 else self.calibrate_dry_bulk
+        return on and self.bulk_for(moisture) > 0
 
     def bulk_for(self, moisture: float) -> float:
         """Bulk density at *moisture* [kg/m^3], 0 (the simulator's default) if not given."""

@@ -83,7 +83,13 @@ def parameter_errors(st: State):
     # chi^2 per stage on the surrogate at the solution
     chi = {}
     dry = [k for k in y if k[0] == 0.0 and k[1] > 0]
-    chi["dry"] = chi2(st, theta, dry, y, sig, n_par=len(st.problem.points))
+    prior = []
+    if 0.0 in theta.bulk:  # the dry bulk density calibrated in stages 1+2
+        centre = sets.bulk_for(0.0)
+        prior = [(theta.bulk[0.0] - centre) / (sets.bulk_prior_rel * centre)]
+    chi["dry"] = chi2(
+        st, theta, dry, y, sig, n_par=len(st.problem.points) + len(prior), extra=prior
+    )
     for m in st.problem.moistures:
         if m > 0:
             keys = [k for k in y if k[0] == m and k[1] > 0]
@@ -94,7 +100,8 @@ def parameter_errors(st: State):
             chi[m] = chi2(st, theta, keys, y, sig, n_par=1 + len(prior), extra=prior)
     out = {}
     for (n, k), s in zip(names, se, strict=True):
-        scale = math.sqrt(max(1.0, chi["dry"] if n in ("t_stall", "period") else chi.get(k, 1.0)))
+        stage = "dry" if n in ("t_stall", "period") or k == 0.0 else k
+        scale = math.sqrt(max(1.0, chi.get(stage, 1.0)))
         if n == "ced" and k == 0.0:
             s = 0.0
         out[(n, k)] = float(s * scale)

@@ -87,6 +87,13 @@ def add_arguments(p):
         help="do not calibrate the moist bulk densities: use the table's values as they are",
     )
     p.add_argument(
+        "--calibrate-dry-bulk-density",
+        action="store_true",
+        help="calibrate the dry bulk density as well (how high a dry bed stands in the stirred "
+        "drum, hence how deep the paddle dips in), with the table's value as the centre of a "
+        "prior (default: the table's value is an input)",
+    )
+    p.add_argument(
         "--verify-rounds",
         type=int,
         default=2,
@@ -181,6 +188,7 @@ def run(args) -> int:
         seed=args.seed,
         bulk_density=args.bulk_density,
         calibrate_bulk=not args.fixed_bulk_density,
+        calibrate_dry_bulk=args.calibrate_dry_bulk_density,
         staged=args.staged,
         verify_rounds=args.verify_rounds,
         verify_seeds=args.verify_seeds,
