@@ -47,3 +47,18 @@ def drive(text: str) -> tuple[float, float]:
             f"--drive {text!r}: expected PERIOD,T_STALL, two positive numbers [s],[N m]"
         ) from None
     return period, t_stall
+
+
+def bulk_density(text: str) -> tuple[float, float]:
+    """``MOISTURE:KG_M3`` ([percent], [kg/m^3]) of a ``--bulk-density`` option:
+    a moisture content >= 0 and a positive bulk density."""
+    try:
+        moisture, rho = (float(v) for v in text.split(":"))
+        if not (moisture >= 0 and rho > 0):
+            raise ValueError
+    except ValueError:
+        raise SystemExit(
+            f"--bulk-density {text!r}: expected MOISTURE:KG_M3, a moisture [%] >= 0 and a "
+            "positive bulk density [kg/m^3], e.g. 0:1400"
+        ) from None
+    return moisture, rho

@@ -28,7 +28,7 @@ from pathlib import Path
 
 import numpy as np
 import xarray as xr
-from _settings import add_set_option, drive, settings  # benchmarks/
+from _settings import add_set_option, bulk_density, drive, settings  # benchmarks/
 from bench_fidelity import STUDY_CED, pairs  # the sibling script (benchmarks/)
 
 from sandcal.dem import Simulator
@@ -92,12 +92,7 @@ def main() -> int:
     work = Path(args.workdir or tempfile.mkdtemp(prefix="bench_drift_"))
     drives = [drive(d) for d in (args.drive or ["0.18993,2.225"])]
     bulk = read_bulk_density("labdata/bulk_density.csv")
-    for item in args.bulk_density:
-        try:
-            mo, rho = (float(v) for v in item.split(":"))
-        except ValueError:
-            ap.error(f"--bulk-density {item!r}: expected MOISTURE:KG_M3, e.g. 0:1400")
-        bulk[mo] = rho
+    bulk.update(bulk_density(item) for item in args.bulk_density)
     cfg = {"steady": {"t_max": args.t_max, "se_target": 1e-6}}
     cfg["numerics"] = {"hold_axis": not args.unheld}
     settings(args.set, cfg)

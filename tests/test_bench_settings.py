@@ -50,3 +50,11 @@ def test_a_drive_is_two_positive_numbers(mod):
     for bad in ("0.2657", "0.2657,2.2,1", "a,b", "-0.1,2.2", "0.2,0"):
         with pytest.raises(SystemExit, match="PERIOD,T_STALL"):
             mod.drive(bad)
+
+
+def test_a_bulk_density_is_a_moisture_and_a_positive_density(mod):
+    assert mod.bulk_density("0:1400") == (0.0, 1400.0)
+    assert mod.bulk_density("2.5:1318") == (2.5, 1318.0)
+    for bad in ("1400", "0:1400:1", "a:b", "-1:1400", "0:0", "0:-5"):
+        with pytest.raises(SystemExit, match="MOISTURE:KG_M3"):
+            mod.bulk_density(bad)
