@@ -236,3 +236,26 @@ def test_precision_sets_the_runs_error_target(fake_fit, tmp_path, capsys):
     assert "--precision must be in [0, 1]" in capsys.readouterr().err
     assert main([*argv, "--simulator", "standin", "--precision", "0.25"]) == 2
     assert "--precision sets the DEM runs; it needs --simulator dem" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("flag, dry", [([], False), (["--calibrate-dry-bulk-density"], True)])
+def test_the_dry_bulk_density_flag_reaches_the_settings(fake_fit, monkeypatch, capsys, flag, dry):
+    """``--calibrate-dry-bulk-density`` calibrates the dry bed's height as well
+    (off by default); the moist ones stay calibrated either way."""
+    import sandcal.pipeline
+
+    seen = []
+    inner = sandcal.pipeline._calibration_inputs
+
+    def spy(*args, **kw):
+        out = inner(*args, **kw)
+        seen.append(out[3])
+        return out
+
+    monkeypatch.setattr(sandcal.pipeline, "_calibration_inputs", spy)
+    argv = ["calibrate", "--processed", str(fake_fit), "--simulator", "standin", "--dry-run"]
+    assert main(argv + flag) == 0
+    (settings,) = seen
+    assert settings.calibrate_dry_bulk is dry and settings.calibrate_bulk is True
+    assert settings.bulk_calibrated(0.0) is dry
+    assert settings.bulk_calibrated(2.0) is True
