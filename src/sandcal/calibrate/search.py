@@ -173,7 +173,6 @@ def solve_dry_bulk(S, y, ybase, sig, settings, pts, dry, theta0=None, b_near=Non
     *b_near*: search only near it (the error propagation), each stall torque
     near *theta0*'s. Returns ``(t_stall, period, bulk)``."""
     prior = settings.bulk_for(0.0)
-    sd = settings.bulk_prior_rel * prior
     ulo, uhi = (math.log(v) for v in settings.bulk_bounds)
     local = b_near is not None and theta0 is not None
     n_inner = 24
@@ -183,7 +182,7 @@ def solve_dry_bulk(S, y, ybase, sig, settings, pts, dry, theta0=None, b_near=Non
         return solve_dry(S, y, ybase, sig, settings, pts, dry, b, theta0, local, n_scan=n_inner)
 
     def obj(u):
-        return inner(u)[2] + ((prior * math.exp(u) - prior) / sd) ** 2
+        return inner(u)[2] + settings.bulk_prior_z(0.0, prior * math.exp(u)) ** 2
 
     if local:
         u0 = math.log(b_near / prior)
@@ -198,8 +197,6 @@ def wet_objective(S, y, sig, settings, mo, keys, period, t_stall):
     """Stage 3's objective at moisture *mo*: ``f(ced, bulk)``, the soft-L1 sum
     over the points plus, where the bulk density is calibrated, its Gaussian
     prior ``((bulk - prior) / (bulk_prior_rel prior))^2``."""
-    prior = settings.bulk_for(mo)
-    sd = settings.bulk_prior_rel * prior
 
     def f(e, b):
         tot = sum(
@@ -210,7 +207,7 @@ def wet_objective(S, y, sig, settings, mo, keys, period, t_stall):
             for k in keys
         )
         if settings.bulk_calibrated(mo):
-            tot += ((b - prior) / sd) ** 2
+            tot += settings.bulk_prior_z(mo, b) ** 2
         return tot
 
     return f

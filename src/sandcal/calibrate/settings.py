@@ -182,6 +182,12 @@ class Settings:
         on = self.calibrate_bulk if moisture > 0 else self.calibrate_dry_bulk
         return on and self.bulk_for(moisture) > 0
 
+    def bulk_prior_z(self, moisture: float, bulk: float) -> float:
+        """The calibrated bulk density *bulk* at *moisture* as a standardized
+        residual of its prior: ``(bulk - centre) / (bulk_prior_rel centre)``."""
+        centre = self.bulk_for(moisture)
+        return (bulk - centre) / (self.bulk_prior_rel * centre)
+
     def bulk_for(self, moisture: float) -> float:
         """Bulk density at *moisture* [kg/m^3], 0 (the simulator's default) if not given."""
         return float(self.bulk_density.get(float(moisture), 0.0))

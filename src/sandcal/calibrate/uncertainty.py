@@ -83,21 +83,17 @@ def parameter_errors(st: State):
     # chi^2 per stage on the surrogate at the solution
     chi = {}
     dry = [k for k in y if k[0] == 0.0 and k[1] > 0]
-    prior = []
-    if 0.0 in theta.bulk:  # the dry bulk density calibrated in stages 1+2
-        centre = sets.bulk_for(0.0)
-        prior = [(theta.bulk[0.0] - centre) / (sets.bulk_prior_rel * centre)]
+
+    def prior(m):  # a calibrated bulk density's prior counts as a datum and a parameter
+        return [sets.bulk_prior_z(m, theta.bulk[m])] if m in theta.bulk else []
+
     chi["dry"] = chi2(
-        st, theta, dry, y, sig, n_par=len(st.problem.points) + len(prior), extra=prior
+        st, theta, dry, y, sig, n_par=len(st.problem.points) + len(prior(0.0)), extra=prior(0.0)
     )
     for m in st.problem.moistures:
         if m > 0:
             keys = [k for k in y if k[0] == m and k[1] > 0]
-            prior = []
-            if m in theta.bulk:
-                centre = sets.bulk_for(m)
-                prior = [(theta.bulk[m] - centre) / (sets.bulk_prior_rel * centre)]
-            chi[m] = chi2(st, theta, keys, y, sig, n_par=1 + len(prior), extra=prior)
+            chi[m] = chi2(st, theta, keys, y, sig, n_par=1 + len(prior(m)), extra=prior(m))
     out = {}
     for (n, k), s in zip(names, se, strict=True):
         stage = "dry" if n in ("t_stall", "period") or k == 0.0 else k
