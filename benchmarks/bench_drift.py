@@ -89,13 +89,13 @@ def main() -> int:
     ap.add_argument("--workdir", default=None)
     ap.add_argument("--json", default=None)
     args = ap.parse_args()
-    work = Path(args.workdir or tempfile.mkdtemp(prefix="bench_drift_"))
     drives = [drive(d) for d in (args.drive or ["0.18993,2.225"])]
     bulk = read_bulk_density("labdata/bulk_density.csv")
     bulk.update(bulk_density(item) for item in args.bulk_density)
     cfg = {"steady": {"t_max": args.t_max, "se_target": 1e-6}}
     cfg["numerics"] = {"hold_axis": not args.unheld}
     settings(args.set, cfg)
+    work = Path(args.workdir or tempfile.mkdtemp(prefix="bench_drift_"))  # the input is good
     sim = Simulator(args.preset, config=cfg, workdir=work)
     plain = Simulator(args.preset).rule(SimParams(1.0, 0.0, *drives[0]))
     points = pairs(args.points)
