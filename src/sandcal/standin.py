@@ -49,6 +49,11 @@ class StandIn:
         bulk density ``rho`` stands as high as ``mass * bulk_ref / rho`` would
         at ``bulk_ref`` and weighs ``rho / bulk_ref`` as much per volume (a
         ``SimParams.bulk_density`` of 0 means ``bulk_ref``).
+    breakaway : float
+        The torque that starts the bed from rest, as a multiple of its static
+        part [1]: a paddle at rest stalls where ``breakaway`` times the static
+        torque reaches ``T_stall``, although the flowing bed would resist less
+        (like a DEM bed, which must first be broken; 1: no difference).
     noise_rpm : float
         Standard deviation of the steady rpm of one run [1/min]; the noise is a
         deterministic function of all inputs, ``seed`` included, so a seed
@@ -68,7 +73,7 @@ class StandIn:
     reference sand, and each volume of it weighs ``f`` times as much).
 
     The steady speed solves ``T_m - c omega = T_s(omega)``; it is zero (stall)
-    where the static part alone reaches ``T_stall``. The no-sand speed is
+    where ``breakaway`` times the static part reaches ``T_stall``. The no-sand speed is
     ``omega0 / (1 + c omega0 / T_stall)`` exactly, without noise. The reported
     sand torque is the torque balance at the reported (noisy) speed, as the
     time average of a steady DEM run is.
@@ -83,6 +88,7 @@ class StandIn:
     ced_exponent: float = 0.7
     bulk_ref: float = 1550.0
     onset_mass: float = 0.0
+    breakaway: float = 1.0
     noise_rpm: float = 3.0
 
     # --- the seam -------------------------------------------------------
@@ -148,7 +154,7 @@ class StandIn:
         if params.mass <= 0:
             return omega0 / (1.0 + self.friction * omega0 / t_stall)
         bulk = params.bulk_density
-        if self.static_torque(params.mass, params.ced, bulk) >= t_stall:
+        if self.breakaway * self.static_torque(params.mass, params.ced, bulk) >= t_stall:
             return 0.0
 
         def balance(w):

@@ -45,7 +45,7 @@ from .result import assemble
 from .runner import Record, RunCache, Runner
 from .search import State, dem_noise
 from .settings import Settings, omega
-from .surrogate import Surrogate
+from .surrogate import Surrogate, stalled_runs
 
 log = logging.getLogger(__name__)
 
@@ -100,6 +100,8 @@ class Corrected(Surrogate):
         self.friction = coarse.friction  # c(point), used by rpm()
         self.n = coarse.n
         self.ratio = ratios(fine_records, coarse)
+        self.stalls = stalled_runs(fine_records)  # a coarse stall says nothing of the fine bed
+        self.breakaway = 1.0
 
     def torque(self, group, mass, ced, w, bulk=0.0):
         t = self.coarse.torque(group, mass, ced, w, bulk)

@@ -18,7 +18,7 @@ import numpy as np
 from ..seam import SimParams
 from .runner import Record, Runner, make_params
 from .settings import BED_SCATTER_DOF, Settings, omega, soft_l1
-from .surrogate import Surrogate
+from .surrogate import BULK_STEP, Surrogate
 from .targets import Problem
 
 log = logging.getLogger(__name__)
@@ -45,12 +45,6 @@ def _minimize_1d(f, lo, hi, n_scan=48):
         return float(xs[i])
     res = minimize_scalar(f, bounds=(a, b), method="bounded", options={"xatol": 1e-10 * (hi - lo)})
     return float(res.x) if res.fun <= fs[i] else float(xs[i])
-
-
-#: A calibrated bulk density is rounded to this step [kg/m^3] in the runs it
-#: asks for: a bed height step of 0.4 % at 1300 kg/m^3, well inside the DEM
-#: noise, so that nearby solutions share one bed fill and one cached run.
-BULK_STEP = 5.0
 
 
 @dataclass

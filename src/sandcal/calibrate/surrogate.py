@@ -34,11 +34,32 @@ ONSET_WIDTH = 0.05  # width of the smooth onset of immersion, in units of M_REF 
 ONSET_PRIOR = (0.3, 0.4)  # prior (centre, sd) of the onset s [1]
 ONSET_MAX = 1.2  # upper bound of s [1]
 
+#: A calibrated bulk density is rounded to this step [kg/m^3] in the runs it
+#: asks for: a bed height step of 0.4 % at 1300 kg/m^3, well inside the DEM
+#: noise, so that nearby solutions share one bed fill and one cached run.
+BULK_STEP = 5.0
+
 
 def immersion(x, s):
     """Smooth ``max(x - s, 0)``: ``ONSET_WIDTH softplus((x - s)/ONSET_WIDTH)``."""
     z = (np.asarray(x, float) - s) / ONSET_WIDTH
     return ONSET_WIDTH * np.logaddexp(0.0, z)
+
+
+def _bulk(bulk) -> float:
+    """A run's bulk density [kg/m^3]; 0 (the simulator's default) counts as RHO_REF."""
+    return float(bulk) if bulk > 0 else RHO_REF
+
+
+def stalled_runs(records: list[Record]) -> list:
+    """``(mass, ced, bulk, t_stall)`` of the runs with sand that stalled, on the
+    search's own bed (a bed-seed replicate may stall where that bed turns):
+    the stall memory of :meth:`Surrogate.stall_limit`."""
+    return [
+        (r.params.mass, r.params.ced, _bulk(r.params.bulk_density), r.params.t_stall)
+        for r in records
+        if r.ok and r.params.mass > 0 and omega(r.result.rpm) <= 1e-6 and not r.replicate_of
+    ]
 
 
 def bulk_factor(bulk):
@@ -64,6 +85,8 @@ class Surrogate:
         self.friction = friction  # point -> c [N m s], plus None -> global
         self.q = np.array([math.log(max(t_guess, 1e-6) * 0.5), 2.0, 1.0, 0.0, ONSET_PRIOR[0]])
         self.corr: dict = {}
+        self.stalls: list = []  # (mass, ced, bulk, t_stall) of the runs that stalled
+        self.breakaway = 1.0  # breakaway factor (see _breakaway)
         self.n = 0
         self._fit(records, t_guess)
 
@@ -97,6 +120,7 @@ class Surrogate:
             else:
                 rows.append((p.mass, p.ced, 0.0, p.t_stall, True, r, p.bulk_density))
         self.n = len(rows)
+        self.stalls = stalled_runs(records)
         if not rows:
             return
         m = np.array([x[0] for x in rows])
@@ -143,6 +167,24 @@ class Surrogate:
             dw = w_ - wm
             b = float(np.sum(dw * (r_ - r_.mean())) / (np.sum(dw**2) + 1.0)) if w_.size > 1 else 0.0
             self.corr[k] = (float(r_.mean()), b, wm, float(w_.min()), float(w_.max()))
+        self.breakaway = self._breakaway(rows)
+
+    def _breakaway(self, rows) -> float:
+        """The breakaway factor: the least multiple >= 1 of the fitted torque at
+        rest that stalls every run that stalled, and no more than lets every run
+        that turned start (where the two disagree, the runs that turned win)."""
+        need, cap = 1.0, math.inf
+        for mm, ee, _, tt, stalled, r, rr in rows:
+            groups = sorted((tag[0] for tag in r.tags if tag[1] == mm), key=str) or [None]
+            t0 = self.torque0(groups[0], mm, ee, rr)
+            if not t0 > 0:
+                continue
+            ratio = r.params.t_stall / t0
+            if stalled:
+                need = max(need, ratio)
+            else:
+                cap = min(cap, ratio)
+        return max(1.0, min(need, (1.0 - 1e-6) * cap))
 
     def _corr(self, group, mass):
         return self.corr.get((group, mass), self.corr.get((0.0, mass), (0.0, 0.0, 0.0, 0.0, 0.0)))
@@ -165,14 +207,40 @@ class Surrogate:
         """Sand torque at zero speed [N m] (the stall threshold)."""
         return self.torque(group, mass, ced, 0.0, bulk)
 
+    def stall_limit(self, mass, ced, bulk=0.0) -> float:
+        """The largest stall torque [N m] at which a run stalled on a bed that
+        resists no more than this one (0 if none): of at most *mass* [kg], at
+        most *ced* [J/m^3], and at least this bulk density [kg/m^3] (within the
+        runs' rounding, ``BULK_STEP``/2; 0: ``RHO_REF``).
+
+        A bed that stalled the paddle from rest at ``T_stall`` stalls it at any
+        weaker motor, and so does a bed that resists more: more sand, more
+        cohesion, or the same sand looser (a taller bed: its torque,
+        ``rho g d^2`` at the immersed depth ``d = m/(rho A) - clearance``,
+        falls with ``rho``). A stalled run is thus a hard bound on the drive,
+        which the fitted torque cannot express: it sees the torque of a bed
+        that flows, and the torque that starts one from rest is larger (the
+        bed must first be broken). Without this memory the search can settle
+        on a drive at which its own run stalled (step 13 of
+        ``docs/calibration.md``)."""
+        b = _bulk(bulk)
+        lim = 0.0
+        for m, e, rb, t in self.stalls:
+            if t > lim and m <= mass and e <= ced and b <= rb + 0.5 * BULK_STEP:
+                lim = t
+        return lim
+
     def rpm(self, group, mass, ced, period, t_stall, point, bulk=0.0) -> float:
         """Predicted steady rpm [1/min]: the torque balance solved by Newton steps
-        on the locally linearised sand torque."""
+        on the locally linearised sand torque; 0 where a run on a bed that
+        resists no less stalled at a stall torque no weaker (:meth:`stall_limit`)."""
         w0 = 2 * math.pi / period
         c = self.c(point)
         if mass <= 0:
             return t_stall / (t_stall / w0 + c) / RAD_PER_RPM
-        if self.torque0(group, mass, ced, bulk) >= t_stall:
+        if self.breakaway * self.torque0(group, mass, ced, bulk) >= t_stall:
+            return 0.0
+        if self.stalls and t_stall <= self.stall_limit(mass, ced, bulk):
             return 0.0
         w = 0.5 * w0
         for _ in range(8):
