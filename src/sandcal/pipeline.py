@@ -221,7 +221,7 @@ def _calibration_inputs(
     seed=1,
     bulk_density=None,
     calibrate_bulk=True,
-    calibrate_dry_bulk=False,
+    calibrate_dry_bulk=True,
     staged=False,
     verify_rounds=0,
     verify_seeds=1,
@@ -303,7 +303,7 @@ def calibrate(
     seed: int = 1,
     bulk_density: PathLike | None = None,
     calibrate_bulk: bool = True,
-    calibrate_dry_bulk: bool = False,
+    calibrate_dry_bulk: bool = True,
     staged: bool = False,
     verify_rounds: int = 2,
     verify_seeds: int = 2,
@@ -322,8 +322,8 @@ def calibrate(
     (default ``labdata/bulk_density.csv``, where it exists): with
     *calibrate_bulk* (the default) the moist values are the centres of a prior
     and are calibrated with the CED, else they are fixed inputs; with
-    *calibrate_dry_bulk* the dry value is calibrated too, in stages 1+2
-    (``Settings.calibrate_dry_bulk``). *staged* runs
+    *calibrate_dry_bulk* (the default) the dry value is calibrated too, in
+    stages 1+2 (``Settings.calibrate_dry_bulk``). *staged* runs
     the points of one bed as one simulation with the drive stepped up
     (``Settings.staged``); *verify_rounds* runs the table's points at the final
     parameters (``Settings.verify_rounds``), those in contact on *verify_seeds*

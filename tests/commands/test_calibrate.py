@@ -238,10 +238,19 @@ def test_precision_sets_the_runs_error_target(fake_fit, tmp_path, capsys):
     assert "--precision sets the DEM runs; it needs --simulator dem" in capsys.readouterr().err
 
 
-@pytest.mark.parametrize("flag, dry", [([], False), (["--calibrate-dry-bulk-density"], True)])
-def test_the_dry_bulk_density_flag_reaches_the_settings(fake_fit, monkeypatch, capsys, flag, dry):
-    """``--calibrate-dry-bulk-density`` calibrates the dry bed's height as well
-    (off by default); the moist ones stay calibrated either way."""
+@pytest.mark.parametrize(
+    "flag, dry, moist",
+    [
+        ([], True, True),
+        (["--calibrate-dry-bulk-density"], True, True),  # the old flag: the default now
+        (["--fixed-dry-bulk-density"], False, True),
+        (["--fixed-bulk-density"], False, False),
+    ],
+)
+def test_the_bulk_density_flags_reach_the_settings(fake_fit, monkeypatch, capsys, flag, dry, moist):
+    """Every bulk density is calibrated by default (the dry one in stages 1+2);
+    ``--fixed-dry-bulk-density`` fixes the dry one, ``--fixed-bulk-density``
+    all of them, at the table's values."""
     import sandcal.pipeline
 
     seen = []
@@ -256,6 +265,6 @@ def test_the_dry_bulk_density_flag_reaches_the_settings(fake_fit, monkeypatch, c
     argv = ["calibrate", "--processed", str(fake_fit), "--simulator", "standin", "--dry-run"]
     assert main(argv + flag) == 0
     (settings,) = seen
-    assert settings.calibrate_dry_bulk is dry and settings.calibrate_bulk is True
+    assert settings.calibrate_dry_bulk is dry and settings.calibrate_bulk is moist
     assert settings.bulk_calibrated(0.0) is dry
-    assert settings.bulk_calibrated(2.0) is True
+    assert settings.bulk_calibrated(2.0) is moist

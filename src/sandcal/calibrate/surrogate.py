@@ -174,7 +174,9 @@ class Surrogate:
         rest that stalls every run that stalled, and no more than lets every run
         that turned start (where the two disagree, the runs that turned win)."""
         need, cap = 1.0, math.inf
-        for mm, ee, _, tt, stalled, r, rr in rows:
+        for mm, ee, _, _, stalled, r, rr in rows:
+            if stalled and r.replicate_of:  # as in the stall memory: the search's own bed
+                continue
             groups = sorted((tag[0] for tag in r.tags if tag[1] == mm), key=str) or [None]
             t0 = self.torque0(groups[0], mm, ee, rr)
             if not t0 > 0:

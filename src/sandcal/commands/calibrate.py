@@ -8,6 +8,8 @@ and figures under DIR/figures/."""
 
 from __future__ import annotations
 
+import argparse
+
 from ..errors import InputError
 from . import options
 
@@ -84,15 +86,18 @@ def add_arguments(p):
     p.add_argument(
         "--fixed-bulk-density",
         action="store_true",
-        help="do not calibrate the moist bulk densities: use the table's values as they are",
+        help="do not calibrate the bulk densities, dry or moist: use the table's values as "
+        "they are (with a measured table, this leaves the CED the only moist parameter)",
     )
     p.add_argument(
-        "--calibrate-dry-bulk-density",
+        "--fixed-dry-bulk-density",
         action="store_true",
-        help="calibrate the dry bulk density as well (how high a dry bed stands in the stirred "
-        "drum, hence how deep the paddle dips in), with the table's value as the centre of a "
-        "prior (default: the table's value is an input)",
+        help="do not calibrate the dry bulk density (by default it is, in stages 1+2, with "
+        "the table's value as the centre of a prior: how high a dry bed stands in the stirred "
+        "drum, hence how deep the paddle dips in)",
     )
+    # the default since 2026-12-20; kept so that the commands of earlier records still run
+    p.add_argument("--calibrate-dry-bulk-density", action="store_true", help=argparse.SUPPRESS)
     p.add_argument(
         "--verify-rounds",
         type=int,
@@ -188,7 +193,7 @@ def run(args) -> int:
         seed=args.seed,
         bulk_density=args.bulk_density,
         calibrate_bulk=not args.fixed_bulk_density,
-        calibrate_dry_bulk=args.calibrate_dry_bulk_density,
+        calibrate_dry_bulk=not (args.fixed_bulk_density or args.fixed_dry_bulk_density),
         staged=args.staged,
         verify_rounds=args.verify_rounds,
         verify_seeds=args.verify_seeds,
