@@ -1,5 +1,7 @@
 """Verification rounds: the table at the final parameters, not the closest run."""
 
+import json
+
 import numpy as np
 import pytest
 
@@ -54,6 +56,9 @@ def test_verification_runs_the_table_at_the_final_parameters(targets):
 
     assert "verified: every point with sand was run at the reported parameters" in summary(ds)
     assert "(converged)" in summary(ds)
+    # converged: the last round is the answer, and the summary names no other
+    assert ds.attrs["verify_round"] == len(json.loads(ds.attrs["verify_chi2"])) >= 1
+    assert "the answer is verification round" not in summary(ds)
     # the stand-in's response is smooth: verified or not, the same fit
     assert ds.attrs["rms_difference"] == pytest.approx(plain.attrs["rms_difference"], abs=3.0)
 
@@ -83,3 +88,49 @@ def test_cli_option_reaches_the_settings(standin_cli):
     ds = xr.open_dataset(processed / "calibration.nc")
     assert json.loads(ds.attrs["settings"])["verify_rounds"] == 1
     assert "verify final" in {str(s) for s in ds.sim_stage.values}
+
+
+class _WorseAfter:
+    """The stand-in, except that every run with sand after the first *n* calls
+    turns *offset* rpm slower: a model whose response jumps after a round."""
+
+    def __init__(self, sim, n, offset):
+        self.sim, self.n, self.offset, self.calls = sim, n, offset, 0
+
+    def identity(self):
+        return self.sim.identity()
+
+    def estimate_cost(self, p):
+        return self.sim.estimate_cost(p)
+
+    def __call__(self, p):
+        from dataclasses import replace
+
+        self.calls += 1
+        res = self.sim(p)
+        if self.calls > self.n and p.mass > 0:
+            res = replace(res, rpm=max(res.rpm + self.offset, 0.0))
+        return res
+
+
+def test_the_answer_is_the_verified_round_that_fits_best(targets):
+    """Two rounds, not converged after the first: when the second round's runs
+    fit worse, the answer stays at the first round's parameters and runs."""
+    from sandcal.calibrate import summary
+
+    # a tolerance far below the noise: the first round does not converge
+    settings = Settings(verify_rounds=1, max_runs=300, tol_sigma=0.05)
+    count = _WorseAfter(SIM, 10**9, 0.0)
+    one = calibrate(targets, count, settings=settings)
+    assert one.attrs["verify_moved_rpm"] > one.attrs["tolerance_rpm"]
+    two_settings = Settings(verify_rounds=2, max_runs=300, tol_sigma=0.05)
+    worse = calibrate(targets, _WorseAfter(SIM, count.calls, -60.0), settings=two_settings)
+    assert worse.attrs["n_simulations_new"] > count.calls  # the second round ran
+    chi2 = json.loads(worse.attrs["verify_chi2"])
+    assert len(chi2) == 2 and chi2[1] > chi2[0]
+    assert worse.attrs["verify_round"] == 1
+    # the answer and its table are the first round's, run for run
+    for name in ("period", "t_stall", "ced", "model_rpm", "difference"):
+        np.testing.assert_allclose(worse[name].values, one[name].values, equal_nan=True)
+    assert worse.attrs["rms_difference"] == pytest.approx(one.attrs["rms_difference"])
+    assert "the answer is verification round 1 of 2" in summary(worse)

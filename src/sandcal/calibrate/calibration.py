@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import logging
-import math
 import time
 from collections.abc import Callable, Iterable
 from dataclasses import replace
@@ -124,13 +123,19 @@ def verify(st: State, runner: Runner) -> None:
     again, up to that many rounds; a round after which the refitted surrogate
     would move no point by more than the tolerance ends them (converged: a
     further round would rerun every point at parameters it cannot tell from
-    these). After the last round the parameters stay those the last runs were
-    made at (``st.theta_fixed``), so the table is the model at the reported
-    answer; ``st.verify_moved`` [1/min] is how far the refitted surrogate's own
-    optimum would still move the points (the largest change of a predicted
-    rpm): more than the tolerance means the search has not converged, which
-    the summary says."""
-    theta_v, moved = None, math.nan
+    these).
+
+    The answer is the verified parameters whose runs fit the experiment best
+    (the lowest chi-square over the search's points, :func:`run_chi2`): the
+    last round's when they fit no worse than an earlier round's, since a round
+    whose response jumps (a stall, a cleared channel) can fit worse than the
+    one before it. The parameters stay those the chosen runs were made at
+    (``st.theta_fixed``), so the table is the model at the reported answer;
+    ``st.verify_round`` is that round (1, 2, ...) and ``st.verify_moved``
+    [1/min] how far the surrogate refitted after it would still move the
+    points (the largest change of a predicted rpm): more than the tolerance
+    means the search has not converged, which the summary says."""
+    rounds = []  # (theta, moved) of each verification round
     for _ in range(st.settings.verify_rounds):
         reqs = st.unverified()
         if not reqs or runner.budget_left() <= 0:
@@ -145,20 +150,60 @@ def verify(st: State, runner: Runner) -> None:
                 rec.replicate_of = runner.key(of)
         st.refresh()
         moved = _moved(st, theta_v)
+        rounds.append((theta_v, moved))
         if moved <= st.settings.tol_sigma * st.sigma:
             log.info("verify: converged (the refit moves no point by more than %.1f rpm)", moved)
             break
-    if theta_v is None:
+    if not rounds:
         return
+    chi2 = []
+    for theta_v, _ in rounds:
+        st.theta = theta_v
+        chi2.append(run_chi2(st))
+    best = len(rounds) - 1
+    if min(chi2) < chi2[best]:
+        best = chi2.index(min(chi2))
+        log.info(
+            "verify: round %d fits best (chi-square %.1f against %.1f for round %d, the last)",
+            best + 1,
+            chi2[best],
+            chi2[-1],
+            len(rounds),
+        )
+    theta_v, moved = rounds[best]
     st.theta, st.theta_fixed, st.verify_moved = theta_v, True, moved
+    st.verify_round, st.verify_chi2 = best + 1, chi2
     tol = st.settings.tol_sigma * st.sigma
     if moved > tol:
         log.warning(
             "verification: the refitted surrogate would still move a point by %.1f rpm "
-            "(tolerance %.1f): not converged; the result is the last verified parameters",
+            "(tolerance %.1f): not converged; the result is the best verified parameters",
             moved,
             tol,
         )
+
+
+def run_chi2(st: State) -> float:
+    """Chi-square of the runs at ``st.theta`` against the experiment: the sum
+    over the search's points of ((model - experiment) / sigma)^2, the model
+    the mean over the point's runs at ``st.theta`` (:meth:`State.seed_runs`;
+    the surrogate's value where it has none, e.g. a failed run) and sigma the
+    search's own (:meth:`State.weights`)."""
+    y, _, sig = st.weights()
+    total = 0.0
+    for key in sorted(st.active):
+        if key not in y:
+            continue
+        runs, drift = st.seed_runs(key)
+        if runs and drift == 0.0:
+            model = sum(r.result.rpm for r in runs) / len(runs)
+        elif st.S is not None:
+            params = st.theta.params(*key, st.settings.seed, st.settings.bulk_for(key[0]))
+            model = st.predict(key, params)
+        else:
+            continue
+        total += ((model - y[key]) / sig[key]) ** 2
+    return total
 
 
 def _seed_requests(st: State, reqs) -> list:

@@ -305,6 +305,8 @@ def _attrs(st: State, diff, recs, at_bound, chi, fits, wall_s, study) -> dict:
         "study_max_abs_difference": study.max_abs_difference if study else float("nan"),
         "settings": json.dumps(st.settings.__dict__),
         "verify_moved_rpm": float(st.verify_moved),
+        "verify_round": int(st.verify_round),
+        "verify_chi2": json.dumps([float(c) for c in st.verify_chi2]),
         "n_unverified": _unverified(st),
     }
 

@@ -328,9 +328,11 @@ class State:
     S: Surrogate | None = None
     sigma: float = 0.0
     rounds: int = 0
-    theta_fixed: bool = False  # verification: the reported answer is the last verified theta
+    theta_fixed: bool = False  # verification: the reported answer is a verified theta
     predict_missing: bool = False  # multi-fidelity: a point without a run takes the surrogate's
     verify_moved: float = float("nan")  # how far the surrogate's optimum would still move [1/min]
+    verify_round: int = 0  # the verification round whose parameters are the answer (1, 2, ...)
+    verify_chi2: list = field(default_factory=list)  # each round's chi-square of its runs
 
     def records(self):
         """All runs in a canonical order (by cache key), so the surrogate and the

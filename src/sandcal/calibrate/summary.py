@@ -146,7 +146,7 @@ def summary(ds: xr.Dataset) -> str:
         conv = (
             "converged"
             if moved <= float(a["tolerance_rpm"])
-            else "NOT converged: the answer is the last verified one"
+            else "NOT converged: the answer is the best verified one"
         )
         n_off = int(a.get("n_unverified", 0))
         done = (
@@ -158,6 +158,13 @@ def summary(ds: xr.Dataset) -> str:
             f"verified: {done}; refitted on the verification runs, the surrogate would "
             f"still move a point by {moved:.1f} rpm ({conv})"
         )
+        chi2 = json.loads(a.get("verify_chi2", "[]"))
+        k = int(a.get("verify_round", 0))
+        if len(chi2) > 1 and 0 < k < len(chi2):
+            lines.append(
+                f"the answer is verification round {k} of {len(chi2)}, whose runs fit best "
+                "(chi-square of each round's runs: " + ", ".join(f"{c:.1f}" for c in chi2) + ")"
+            )
         if "model_beds" in ds:
             beds = ds["model_beds"].values
             multi = beds[np.isfinite(beds) & (beds > 1)]
