@@ -115,7 +115,7 @@ class _WorseAfter:
 
 def test_the_answer_is_the_verified_round_that_fits_best(targets):
     """Two rounds, not converged after the first: when the second round's runs
-    fit worse, the answer stays at the first round's parameters and runs."""
+    fit worse, the answer is the first round's parameters, runs and errors."""
     from sandcal.calibrate import summary
 
     # a tolerance far below the noise: the first round does not converge
@@ -130,7 +130,7 @@ def test_the_answer_is_the_verified_round_that_fits_best(targets):
     assert len(chi2) == 2 and chi2[1] > chi2[0]
     assert worse.attrs["verify_round"] == 1
     # the answer and its table are the first round's, run for run
-    for name in ("period", "t_stall", "ced", "model_rpm", "difference"):
+    for name in ("period", "t_stall", "ced", "model_rpm", "difference", "ced_se", "period_se"):
         np.testing.assert_allclose(worse[name].values, one[name].values, equal_nan=True)
     assert worse.attrs["rms_difference"] == pytest.approx(one.attrs["rms_difference"])
     assert "the answer is verification round 1 of 2" in summary(worse)

@@ -130,12 +130,14 @@ def verify(st: State, runner: Runner) -> None:
     last round's when they fit no worse than an earlier round's, since a round
     whose response jumps (a stall, a cleared channel) can fit worse than the
     one before it. The parameters stay those the chosen runs were made at
-    (``st.theta_fixed``), so the table is the model at the reported answer;
+    (``st.theta_fixed``), so the table is the model at the reported answer,
+    and the surrogate and DEM noise are those refitted after that round, so
+    the errors are those a calibration stopped there reports;
     ``st.verify_round`` is that round (1, 2, ...) and ``st.verify_moved``
-    [1/min] how far the surrogate refitted after it would still move the
-    points (the largest change of a predicted rpm): more than the tolerance
-    means the search has not converged, which the summary says."""
-    rounds = []  # (theta, moved) of each verification round
+    [1/min] how far that surrogate would still move the points (the largest
+    change of a predicted rpm): more than the tolerance means the search has
+    not converged, which the summary says."""
+    rounds = []  # (theta, moved, surrogate, DEM noise) of each verification round
     for _ in range(st.settings.verify_rounds):
         reqs = st.unverified()
         if not reqs or runner.budget_left() <= 0:
@@ -150,14 +152,14 @@ def verify(st: State, runner: Runner) -> None:
                 rec.replicate_of = runner.key(of)
         st.refresh()
         moved = _moved(st, theta_v)
-        rounds.append((theta_v, moved))
+        rounds.append((theta_v, moved, st.S, st.sigma))
         if moved <= st.settings.tol_sigma * st.sigma:
             log.info("verify: converged (the refit moves no point by more than %.1f rpm)", moved)
             break
     if not rounds:
         return
     chi2 = []
-    for theta_v, _ in rounds:
+    for theta_v, *_ in rounds:
         st.theta = theta_v
         chi2.append(run_chi2(st))
     best = len(rounds) - 1
@@ -170,7 +172,7 @@ def verify(st: State, runner: Runner) -> None:
             chi2[-1],
             len(rounds),
         )
-    theta_v, moved = rounds[best]
+    theta_v, moved, st.S, st.sigma = rounds[best]
     st.theta, st.theta_fixed, st.verify_moved = theta_v, True, moved
     st.verify_round, st.verify_chi2 = best + 1, chi2
     tol = st.settings.tol_sigma * st.sigma
