@@ -50,3 +50,55 @@ def test_staged_calibration_without_run_stages_equals_the_plain_one():
     for name in ("period", "t_stall", "ced", "ced_se", "model_rpm"):
         assert np.allclose(plain[name].values, staged[name].values, equal_nan=True), name
     assert plain.attrs["n_simulations_new"] == staged.attrs["n_simulations_new"]
+
+
+class StagedStandIn:
+    """The stand-in with ``run_stages``: each stage is the stand-in's cold
+    result (its model has no history), so a staged calibration must reach the
+    plain answer exactly, in fewer simulations."""
+
+    def __init__(self, sim):
+        self.sim, self.calls = sim, []
+
+    def identity(self):
+        return {**self.sim.identity(), "staged": True}
+
+    def estimate_cost(self, p):
+        return self.sim.estimate_cost(p)
+
+    def has_state(self, state):
+        return True
+
+    def __call__(self, p):
+        return self.run_stages([p])[0]
+
+    def run_stages(self, params):
+        from dataclasses import replace
+
+        self.calls.append(len(params))
+        out = []
+        for k, p in enumerate(params):
+            res = self.sim(replace(p, start=""))
+            out.append(replace(res, extra={"end_state": f"{p.mass}-{p.period}-{k}"}))
+        return out
+
+
+def test_staged_verification_runs_each_bed_as_one_simulation():
+    """The verification rounds chain the points of a bed too, and the bed-seed
+    replicates of a chain's stages are found: the same answer and table as the
+    plain calibration, each point on as many beds, in fewer simulations."""
+    sim = StandIn()
+    targets = make_targets(sim, seed=4)
+    settings = dict(verify_rounds=1, verify_seeds=2, max_runs=300)
+    plain = calibrate(targets, sim, settings=Settings(**settings))
+    staged_sim = StagedStandIn(sim)
+    staged = calibrate(targets, staged_sim, settings=Settings(staged=True, **settings))
+    for name in ("period", "t_stall", "ced", "ced_se", "model_rpm", "model_beds"):
+        assert np.allclose(plain[name].values, staged[name].values, equal_nan=True), name
+    assert np.nanmax(staged["model_beds"].values) == 2  # replicates were pooled
+    stages = [str(s) for s in staged.sim_stage.values]
+    assert "verify final" in stages and "verify seeds" in stages
+    # every stage result is a run, but a chain of stages is one simulation
+    assert sum(staged_sim.calls) == staged.attrs["n_simulations_new"]
+    assert len(staged_sim.calls) < plain.attrs["n_simulations_new"]
+    assert max(staged_sim.calls) == len(targets.point)  # a whole bed: every pressure

@@ -145,11 +145,11 @@ def verify(st: State, runner: Runner) -> None:
         log.info("verify: %d points at the final parameters", len(reqs))
         theta_v = st.theta
         seeds = _seed_requests(st, reqs)
-        runner.run(reqs + [r for r, _ in seeds], desc="verify at the final parameters")
+        st.run(reqs + [r for r, _ in seeds], desc="verify at the final parameters")
         for (params, _, _), of in seeds:
-            rec = runner.records.get(runner.key(params))
-            if rec is not None:
-                rec.replicate_of = runner.key(of)
+            rec, first = st.record_at(params), st.record_at(of)
+            if rec is not None and first is not None:
+                rec.replicate_of = first.key
         st.refresh()
         moved = _moved(st, theta_v)
         rounds.append((theta_v, moved, st.S, st.sigma))

@@ -18,6 +18,7 @@ import numpy as np
 from ..seam import SimParams
 from .runner import Record, Runner, make_params
 from .settings import BED_SCATTER_DOF, Settings, omega, soft_l1
+from .staged import chain_requests
 from .surrogate import BULK_STEP, Surrogate
 from .targets import Problem
 
@@ -477,6 +478,28 @@ class State:
                 reqs.append((params, {key}, "verify final"))
         return reqs
 
+    def run(self, reqs: list, desc: str) -> None:
+        """Run the requests ``(params, tags, stage)``: with ``Settings.staged``
+        those on one bed as one staged run (:func:`chain_requests`)."""
+        if not self.settings.staged:
+            self.runner.run(reqs, desc=desc)
+            return
+        chains, singles = chain_requests(reqs)
+        if chains:
+            self.runner.run_chains(chains, desc=f"{desc} (staged)")
+        if singles:
+            self.runner.run(singles, desc=desc)
+
+    def record_at(self, params: SimParams):
+        """The run at *params* (from rest, or a stage of a staged run), or None."""
+        rec = self.runner.records.get(self.runner.key(params))
+        if rec is not None:
+            return rec
+        for r in self.records():
+            if replace(r.params, start="") == params:
+                return r
+        return None
+
     def converge(self, phase: str, only_missing=False, max_rounds=None):
         max_rounds = max_rounds or self.settings.max_rounds
         for _ in range(max_rounds):
@@ -493,38 +516,11 @@ class State:
             if not merged or self.runner.budget_left() <= 0:
                 return
             log.info("%s: %d simulations", phase, len(merged))
-            if self.settings.staged:
-                chains, singles = chain_requests(list(merged.values()))
-                if chains:
-                    self.runner.run_chains(chains, desc=f"{phase} (staged)")
-                if singles:
-                    self.runner.run(singles, desc=phase)
-            else:
-                self.runner.run(list(merged.values()), desc=phase)
+            self.run(list(merged.values()), desc=phase)
             self.rounds += 1
             if only_missing:
                 self.refresh()
                 return
-
-
-def chain_requests(reqs: list) -> tuple[list, list]:
-    """Split requests ``(params, tags, stage)`` into chains and single runs.
-
-    Requests with sand that share a bed (every field but the drive) form one
-    chain, ordered by increasing drive (decreasing period), as the lab steps the
-    pressure; a bed with one request, and the no-sand runs, stay single runs."""
-    beds: dict = {}
-    for req in reqs:
-        p = req[0]
-        bed = (p.mass, p.ced, p.bulk_density, p.seed, p.dt_scale, p.start)
-        beds.setdefault(bed, []).append(req)
-    chains, singles = [], []
-    for bed, group in beds.items():
-        if bed[0] > 0 and len(group) > 1:
-            chains.append(sorted(group, key=lambda r: -r[0].period))
-        else:
-            singles.extend(group)
-    return chains, singles
 
 
 def plan_phases(problem: Problem):

@@ -53,6 +53,26 @@ class Job:
         return [first] + [replace(p, start="") for p, _, _ in self.stages[1:]]
 
 
+def chain_requests(reqs: list) -> tuple[list, list]:
+    """Split requests ``(params, tags, stage)`` into chains and single runs.
+
+    Requests with sand that share a bed (every field but the drive) form one
+    chain, ordered by increasing drive (decreasing period), as the lab steps the
+    pressure; a bed with one request, and the no-sand runs, stay single runs."""
+    beds: dict = {}
+    for req in reqs:
+        p = req[0]
+        bed = (p.mass, p.ced, p.bulk_density, p.seed, p.dt_scale, p.start)
+        beds.setdefault(bed, []).append(req)
+    chains, singles = [], []
+    for bed, group in beds.items():
+        if bed[0] > 0 and len(group) > 1:
+            chains.append(sorted(group, key=lambda r: -r[0].period))
+        else:
+            singles.extend(group)
+    return chains, singles
+
+
 def check_chain(chain: list[Request]) -> None:
     """Raise ValueError unless every stage of *chain* is on the bed of the first."""
     if not chain:
