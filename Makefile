@@ -26,7 +26,7 @@ demo: setup
 	$(BIN)/sandcal demo
 
 test: setup browser
-	$(BIN)/python -m pytest
+	$(BIN)/python -m pytest -n auto --dist loadfile
 
 bench: setup
 	$(BIN)/python benchmarks/run.py
