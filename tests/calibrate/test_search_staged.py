@@ -3,6 +3,7 @@ they run, and a staged calibration on a simulator without ``run_stages``."""
 
 import numpy as np
 
+from _recorder import Recorder
 from sandcal.calibrate import Settings, calibrate
 from sandcal.calibrate.runner import make_params
 from sandcal.calibrate.search import chain_requests
@@ -52,19 +53,11 @@ def test_staged_calibration_without_run_stages_equals_the_plain_one():
     assert plain.attrs["n_simulations_new"] == staged.attrs["n_simulations_new"]
 
 
-class StagedStandIn:
+class StagedStandIn(Recorder):
     """The stand-in with ``run_stages``: each stage is the stand-in's cold
     result (its model has no history), so a staged calibration must reach the
-    plain answer exactly, in fewer simulations."""
-
-    def __init__(self, sim):
-        self.sim, self.calls = sim, []
-
-    def identity(self):
-        return {**self.sim.identity(), "staged": True}
-
-    def estimate_cost(self, p):
-        return self.sim.estimate_cost(p)
+    plain answer exactly, in fewer simulations; ``calls`` holds each
+    simulation's stages."""
 
     def has_state(self, state):
         return True
@@ -75,7 +68,7 @@ class StagedStandIn:
     def run_stages(self, params):
         from dataclasses import replace
 
-        self.calls.append(len(params))
+        self.calls.append(list(params))
         out = []
         for k, p in enumerate(params):
             res = self.sim(replace(p, start=""))
@@ -99,6 +92,6 @@ def test_staged_verification_runs_each_bed_as_one_simulation():
     stages = [str(s) for s in staged.sim_stage.values]
     assert "verify final" in stages and "verify seeds" in stages
     # every stage result is a run, but a chain of stages is one simulation
-    assert sum(staged_sim.calls) == staged.attrs["n_simulations_new"]
+    assert sum(len(c) for c in staged_sim.calls) == staged.attrs["n_simulations_new"]
     assert len(staged_sim.calls) < plain.attrs["n_simulations_new"]
-    assert max(staged_sim.calls) == len(targets.point)  # a whole bed: every pressure
+    assert max(len(c) for c in staged_sim.calls) == len(targets.point)  # a whole bed

@@ -5,6 +5,7 @@ import json
 import numpy as np
 import pytest
 
+from _recorder import Recorder
 from sandcal.calibrate import Settings, calibrate
 from sandcal.standin import StandIn, make_targets
 
@@ -90,25 +91,19 @@ def test_cli_option_reaches_the_settings(standin_cli):
     assert "verify final" in {str(s) for s in ds.sim_stage.values}
 
 
-class _WorseAfter:
+class _WorseAfter(Recorder):
     """The stand-in, except that every run with sand after the first *n* calls
     turns *offset* rpm slower: a model whose response jumps after a round."""
 
     def __init__(self, sim, n, offset):
-        self.sim, self.n, self.offset, self.calls = sim, n, offset, 0
-
-    def identity(self):
-        return self.sim.identity()
-
-    def estimate_cost(self, p):
-        return self.sim.estimate_cost(p)
+        super().__init__(sim)
+        self.n, self.offset = n, offset
 
     def __call__(self, p):
         from dataclasses import replace
 
-        self.calls += 1
-        res = self.sim(p)
-        if self.calls > self.n and p.mass > 0:
+        res = super().__call__(p)
+        if len(self.calls) > self.n and p.mass > 0:
             res = replace(res, rpm=max(res.rpm + self.offset, 0.0))
         return res
 
@@ -120,12 +115,12 @@ def test_the_answer_is_the_verified_round_that_fits_best(targets):
 
     # a tolerance far below the noise: the first round does not converge
     settings = Settings(verify_rounds=1, max_runs=300, tol_sigma=0.05)
-    count = _WorseAfter(SIM, 10**9, 0.0)
+    count = Recorder(SIM)
     one = calibrate(targets, count, settings=settings)
     assert one.attrs["verify_moved_rpm"] > one.attrs["tolerance_rpm"]
     two_settings = Settings(verify_rounds=2, max_runs=300, tol_sigma=0.05)
-    worse = calibrate(targets, _WorseAfter(SIM, count.calls, -60.0), settings=two_settings)
-    assert worse.attrs["n_simulations_new"] > count.calls  # the second round ran
+    worse = calibrate(targets, _WorseAfter(SIM, len(count.calls), -60.0), settings=two_settings)
+    assert worse.attrs["n_simulations_new"] > len(count.calls)  # the second round ran
     chi2 = json.loads(worse.attrs["verify_chi2"])
     assert len(chi2) == 2 and chi2[1] > chi2[0]
     assert worse.attrs["verify_round"] == 1

@@ -8,7 +8,7 @@ from collections.abc import Callable, Iterable
 from dataclasses import replace
 
 from ..seam import SimParams, SimResult
-from .result import assemble
+from .result import _pooled, assemble
 from .runner import RunCache, Runner
 from .search import State, plan_phases, replicates
 from .settings import Settings
@@ -198,7 +198,7 @@ def run_chi2(st: State) -> float:
             continue
         runs, drift = st.seed_runs(key)
         if runs and drift == 0.0:
-            model = sum(r.result.rpm for r in runs) / len(runs)
+            model = _pooled(runs)[0]  # the table's value
         elif st.S is not None:
             params = st.theta.params(*key, st.settings.seed, st.settings.bulk_for(key[0]))
             model = st.predict(key, params)
