@@ -24,6 +24,7 @@ import argparse
 import json
 import math
 import tempfile
+import threading
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
@@ -71,13 +72,19 @@ def main() -> int:
                 )
                 jobs.append((preset, mo, sim, p))
 
+    # the bed is read with the in-process LAMMPS library: one at a time (two
+    # threads in it at once abort mpich: "MPIR_Free_contextid ... not in use")
+    inproc = threading.Lock()
+
     def one(job):
         preset, mo, sim, p = job
         res = sim(p)
         bed = sim._bed_path(p)
         height = math.nan
         if bed.exists():  # the settled bed's height 2 <z> (bench_packing.py)
-            height, _ = packing(*bed_positions(bed), sim.cfg["drum"]["diameter"] / 2)
+            with inproc:
+                z, r = bed_positions(bed)
+            height, _ = packing(z, r, sim.cfg["drum"]["diameter"] / 2)
         row = {
             "preset": preset,
             "moisture": mo,
