@@ -305,7 +305,7 @@ def calibrate(
     calibrate_bulk: bool = True,
     calibrate_dry_bulk: bool = True,
     staged: bool = False,
-    verify_rounds: int = 2,
+    verify_rounds: int = 3,
     verify_seeds: int = 2,
     labdata: PathLike | None = "labdata",
     figures: bool = True,

@@ -129,3 +129,68 @@ def test_the_answer_is_the_verified_round_that_fits_best(targets):
         np.testing.assert_allclose(worse[name].values, one[name].values, equal_nan=True)
     assert worse.attrs["rms_difference"] == pytest.approx(one.attrs["rms_difference"])
     assert "the answer is verification round 1 of 2" in summary(worse)
+
+
+def test_blend_goes_part_of_the_way_per_parameter():
+    from sandcal.calibrate.calibration import blend
+    from sandcal.calibrate.search import Theta
+
+    a = Theta({300: 2.0}, {300: 0.26}, {2.0: 0.0, 4.0: 16000.0}, {4.0: 880.0})
+    b = Theta({300: 3.0}, {300: 0.30}, {2.0: 4000.0, 4.0: 34000.0}, {4.0: 960.0, 0.0: 1550.0})
+    m = blend(a, b, 0.25)
+    assert m.t_stall[300] == pytest.approx(2.0 + 0.25 * 1.0)
+    assert m.period[300] == pytest.approx(0.26 + 0.25 * 0.04)
+    assert m.ced == pytest.approx({2.0: 1000.0, 4.0: 16000.0 + 0.25 * 18000.0})
+    # a parameter only one of them has keeps its value
+    assert m.bulk == pytest.approx({4.0: 880.0 + 0.25 * 80.0, 0.0: 1550.0})
+    assert blend(a, b, 0.0).ced == a.ced and blend(a, b, 1.0).ced == b.ced
+
+
+def _spy_blend(monkeypatch):
+    from sandcal.calibrate import calibration
+
+    calls, original = [], calibration.blend
+
+    def spy(a, b, step):
+        out = original(a, b, step)
+        calls.append((a, b, step, out))
+        return out
+
+    monkeypatch.setattr(calibration, "blend", spy)
+    return calls
+
+
+@pytest.mark.parametrize("step", [0.5, 0.0])
+def test_a_round_that_fits_worse_is_followed_by_a_backtrack(targets, monkeypatch, step):
+    """After a round whose runs fit worse than the first's, the third round is
+    run half of the way from the first round's parameters to the refitted
+    optimum (``backtrack_step``); with 0, at the optimum itself."""
+    from sandcal.calibrate import summary
+
+    count = Recorder(SIM)
+    one = calibrate(
+        targets, count, settings=Settings(verify_rounds=1, max_runs=300, tol_sigma=0.05)
+    )
+    calls = _spy_blend(monkeypatch)
+    sim = _WorseAfter(SIM, len(count.calls), -60.0)
+    settings = Settings(verify_rounds=3, max_runs=400, tol_sigma=0.05, backtrack_step=step)
+    ds = calibrate(targets, sim, settings=settings)
+    chi2 = json.loads(ds.attrs["verify_chi2"])
+    assert len(chi2) == 3 and chi2[1] > chi2[0]
+    if step == 0.0:
+        assert calls == [] and json.loads(ds.attrs["verify_backtracks"]) == []
+        return
+    assert json.loads(ds.attrs["verify_backtracks"]) == [3]
+    a, b, got_step, mid = calls[0]
+    assert got_step == 0.5
+    # from the first round's parameters (the answer of a one-round calibration)
+    for p in ds.point.values:
+        assert a.period[int(p)] == pytest.approx(float(one.period.sel(point=p)))
+        assert mid.period[int(p)] == pytest.approx((a.period[int(p)] + b.period[int(p)]) / 2)
+    # the third round ran the points with sand at the blended drive, every point
+    sand = [c for c in sim.calls if c.mass > 0]
+    for p in ds.point.values:
+        assert any(c.period == pytest.approx(mid.period[int(p)]) for c in sand)
+    # every round after the first ran 60 rpm slow, the backtrack too: round 1 stays the answer
+    assert ds.attrs["verify_round"] == 1
+    assert "backtracked (part of the way from the best round to the refit): round 3" in summary(ds)

@@ -10,7 +10,7 @@ from dataclasses import replace
 from ..seam import SimParams, SimResult
 from .result import _pooled, assemble
 from .runner import RunCache, Runner
-from .search import State, plan_phases, replicates
+from .search import State, Theta, plan_phases, replicates
 from .settings import Settings
 from .targets import select_targets
 
@@ -136,8 +136,16 @@ def verify(st: State, runner: Runner) -> None:
     ``st.verify_round`` is that round (1, 2, ...) and ``st.verify_moved``
     [1/min] how far that surrogate would still move the points (the largest
     change of a predicted rpm): more than the tolerance means the search has
-    not converged, which the summary says."""
+    not converged, which the summary says.
+
+    A round whose runs fit worse than the best so far is followed (when a
+    round is left) by a *backtrack* (``Settings.backtrack_step``): the next
+    round is run not at the refitted optimum but part of the way to it from
+    the best round's parameters, :func:`blend`, the step shrinking by that
+    factor again after each further worse round (a trust region that shrinks
+    when the surrogate's step did not pay off)."""
     rounds = []  # (theta, moved, surrogate, DEM noise) of each verification round
+    chi2, backtracks, worse = [], [], 0
     for _ in range(st.settings.verify_rounds):
         reqs = st.unverified()
         if not reqs or runner.budget_left() <= 0:
@@ -153,15 +161,29 @@ def verify(st: State, runner: Runner) -> None:
         st.refresh()
         moved = _moved(st, theta_v)
         rounds.append((theta_v, moved, st.S, st.sigma))
+        optimum, st.theta = st.theta, theta_v
+        chi2.append(run_chi2(st))
+        st.theta = optimum
         if moved <= st.settings.tol_sigma * st.sigma:
             log.info("verify: converged (the refit moves no point by more than %.1f rpm)", moved)
             break
+        best = chi2.index(min(chi2))
+        worse = worse + 1 if best != len(chi2) - 1 else 0
+        if worse and st.settings.backtrack_step > 0:
+            step = st.settings.backtrack_step**worse
+            st.theta = blend(rounds[best][0], optimum, step)
+            backtracks.append(len(rounds) + 1)
+            log.info(
+                "verify: round %d fits worse than round %d (chi-square %.1f against %.1f): "
+                "the next round goes %.3g of the way to the refitted optimum",
+                len(rounds),
+                best + 1,
+                chi2[-1],
+                chi2[best],
+                step,
+            )
     if not rounds:
         return
-    chi2 = []
-    for theta_v, *_ in rounds:
-        st.theta = theta_v
-        chi2.append(run_chi2(st))
     best = len(rounds) - 1
     if min(chi2) < chi2[best]:
         best = chi2.index(min(chi2))
@@ -175,6 +197,7 @@ def verify(st: State, runner: Runner) -> None:
     theta_v, moved, st.S, st.sigma = rounds[best]
     st.theta, st.theta_fixed, st.verify_moved = theta_v, True, moved
     st.verify_round, st.verify_chi2 = best + 1, chi2
+    st.verify_backtracks = [k for k in backtracks if k <= len(rounds)]
     tol = st.settings.tol_sigma * st.sigma
     if moved > tol:
         log.warning(
@@ -183,6 +206,24 @@ def verify(st: State, runner: Runner) -> None:
             moved,
             tol,
         )
+
+
+def blend(a: Theta, b: Theta, step: float) -> Theta:
+    """The parameters *step* of the way from *a* to *b*: each one
+    ``a + step (b - a)`` (a parameter only one of them has keeps its value)."""
+
+    def mix(x: dict, y: dict) -> dict:
+        out = dict(y) | dict(x)
+        for k in x.keys() & y.keys():
+            out[k] = x[k] + step * (y[k] - x[k])
+        return out
+
+    return Theta(
+        t_stall=mix(a.t_stall, b.t_stall),
+        period=mix(a.period, b.period),
+        ced=mix(a.ced, b.ced),
+        bulk=mix(a.bulk, b.bulk),
+    )
 
 
 def run_chi2(st: State) -> float:

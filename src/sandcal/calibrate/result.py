@@ -307,6 +307,7 @@ def _attrs(st: State, diff, recs, at_bound, chi, fits, wall_s, study) -> dict:
         "verify_moved_rpm": float(st.verify_moved),
         "verify_round": int(st.verify_round),
         "verify_chi2": json.dumps([float(c) for c in st.verify_chi2]),
+        "verify_backtracks": json.dumps([int(k) for k in st.verify_backtracks]),
         "n_unverified": _unverified(st),
     }
 

@@ -334,6 +334,7 @@ class State:
     verify_moved: float = float("nan")  # how far the surrogate's optimum would still move [1/min]
     verify_round: int = 0  # the verification round whose parameters are the answer (1, 2, ...)
     verify_chi2: list = field(default_factory=list)  # each round's chi-square of its runs
+    verify_backtracks: list = field(default_factory=list)  # the rounds that were backtracks
 
     def records(self):
         """All runs in a canonical order (by cache key), so the surrogate and the

@@ -132,6 +132,13 @@ class Settings:
         (:meth:`State.unverified`). 0 (the default): the table holds the
         closest runs, up to the tolerance away by the surrogate (which does
         not see a response that jumps; ``benchmarks/bench_verify.py``).
+    backtrack_step : float
+        A verification round whose runs fit the experiment worse than an
+        earlier round's is followed by one run this fraction of the way from
+        the best round's parameters to the refitted optimum (the fraction
+        raised to the k-th power after k worse rounds in a row): a trust region
+        that shrinks when the surrogate's step did not pay off. 0: every round
+        at the refitted optimum.
     verify_seeds : int
         In the verification rounds, run each point the surrogate puts in
         contact (``seed_band``) on this many bed seeds (``seed``, ``seed`` + 1,
@@ -173,6 +180,7 @@ class Settings:
     staged: bool = False
     pool_noise: bool = False
     verify_rounds: int = 0
+    backtrack_step: float = 0.5
     verify_seeds: int = 1
     seed_band: tuple = (0.2, 0.9)
 

@@ -160,10 +160,19 @@ def summary(ds: xr.Dataset) -> str:
         )
         chi2 = json.loads(a.get("verify_chi2", "[]"))
         k = int(a.get("verify_round", 0))
-        if len(chi2) > 1 and 0 < k < len(chi2):
+        back = json.loads(a.get("verify_backtracks", "[]"))
+        if len(chi2) > 1 and 0 < k <= len(chi2):
+            how = ""
+            if back:
+                how = "; backtracked (part of the way from the best round to the refit): " + (
+                    ", ".join(f"round {b}" for b in back)
+                )
             lines.append(
                 f"the answer is verification round {k} of {len(chi2)}, whose runs fit best "
-                "(chi-square of each round's runs: " + ", ".join(f"{c:.1f}" for c in chi2) + ")"
+                "(chi-square of each round's runs: "
+                + ", ".join(f"{c:.1f}" for c in chi2)
+                + how
+                + ")"
             )
         if "model_beds" in ds:
             beds = ds["model_beds"].values

@@ -101,12 +101,14 @@ def add_arguments(p):
     p.add_argument(
         "--verify-rounds",
         type=int,
-        default=2,
+        default=3,
         metavar="N",
         help="after the search, run every point with sand at the final parameters and solve "
-        "again, N times; the answer is then the last parameters every point was run at, so the "
-        "model table is the model at its answer (default 2; 0: the table holds the closest "
-        "runs, up to the tolerance away, as the surrogate judges)",
+        "again, up to N times (until converged); the answer is the round whose runs fit the "
+        "experiment best, so the model table is the model at its answer; a round that fits "
+        "worse than an earlier one is followed by one half of the way back (a backtrack) "
+        "(default 3; 0: the table holds the closest runs, up to the tolerance away, as the "
+        "surrogate judges)",
     )
     p.add_argument(
         "--verify-seeds",
