@@ -194,3 +194,28 @@ def test_a_round_that_fits_worse_is_followed_by_a_backtrack(targets, monkeypatch
     # every round after the first ran 60 rpm slow, the backtrack too: round 1 stays the answer
     assert ds.attrs["verify_round"] == 1
     assert "backtracked (part of the way from the best round to the refit): round 3" in summary(ds)
+
+
+def test_a_worse_round_is_backtracked_even_when_the_surrogate_calls_it_converged(
+    targets, monkeypatch
+):
+    """Converged after a worse round means only that the refit would stay at
+    the worse place: the next round is still the backtrack (round 2 is made
+    to converge by the surrogate's test, ``_moved`` 0, and to fit worse)."""
+    from sandcal.calibrate import calibration
+
+    count = Recorder(SIM)
+    calibrate(targets, count, settings=Settings(verify_rounds=1, max_runs=300, tol_sigma=0.05))
+    moved = iter([1e6, 0.0, 0.0])
+    monkeypatch.setattr(calibration, "_moved", lambda st, theta_v: next(moved))
+    calls = _spy_blend(monkeypatch)
+    sim = _WorseAfter(SIM, len(count.calls), -60.0)
+    settings = Settings(verify_rounds=3, max_runs=400, tol_sigma=0.05)
+    ds = calibrate(targets, sim, settings=settings)
+    chi2 = json.loads(ds.attrs["verify_chi2"])
+    assert len(chi2) == 3 and chi2[1] > chi2[0]
+    assert len(calls) == 1 and json.loads(ds.attrs["verify_backtracks"]) == [3]
+    # without a worse round, a converged round ends the verification
+    moved = iter([0.0])
+    one = calibrate(targets, SIM, settings=settings)
+    assert len(json.loads(one.attrs["verify_chi2"])) == 1

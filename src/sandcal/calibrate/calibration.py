@@ -139,14 +139,16 @@ def verify(st: State, runner: Runner) -> None:
     not converged, which the summary says.
 
     A round whose runs fit worse than the best so far is followed (when a
-    round is left) by a *backtrack* (``Settings.backtrack_step``): the next
+    round is left, and even when the surrogate calls it converged: converged
+    there means only that the refit would not leave a worse place) by a
+    *backtrack* (``Settings.backtrack_step``): the next
     round is run not at the refitted optimum but part of the way to it from
     the best round's parameters, :func:`blend`, the step shrinking by that
     factor again after each further worse round (a trust region that shrinks
     when the surrogate's step did not pay off)."""
     rounds = []  # (theta, moved, surrogate, DEM noise) of each verification round
     chi2, backtracks, worse = [], [], 0
-    for _ in range(st.settings.verify_rounds):
+    for k in range(st.settings.verify_rounds):
         reqs = st.unverified()
         if not reqs or runner.budget_left() <= 0:
             break
@@ -164,12 +166,13 @@ def verify(st: State, runner: Runner) -> None:
         optimum, st.theta = st.theta, theta_v
         chi2.append(run_chi2(st))
         st.theta = optimum
-        if moved <= st.settings.tol_sigma * st.sigma:
-            log.info("verify: converged (the refit moves no point by more than %.1f rpm)", moved)
-            break
         best = chi2.index(min(chi2))
         worse = worse + 1 if best != len(chi2) - 1 else 0
-        if worse and st.settings.backtrack_step > 0:
+        backtrack = worse > 0 and st.settings.backtrack_step > 0
+        if moved <= st.settings.tol_sigma * st.sigma and not backtrack:
+            log.info("verify: converged (the refit moves no point by more than %.1f rpm)", moved)
+            break
+        if backtrack and k + 1 < st.settings.verify_rounds:
             step = st.settings.backtrack_step**worse
             st.theta = blend(rounds[best][0], optimum, step)
             backtracks.append(len(rounds) + 1)
@@ -197,7 +200,7 @@ def verify(st: State, runner: Runner) -> None:
     theta_v, moved, st.S, st.sigma = rounds[best]
     st.theta, st.theta_fixed, st.verify_moved = theta_v, True, moved
     st.verify_round, st.verify_chi2 = best + 1, chi2
-    st.verify_backtracks = [k for k in backtracks if k <= len(rounds)]
+    st.verify_backtracks = [b for b in backtracks if b <= len(rounds)]
     tol = st.settings.tol_sigma * st.sigma
     if moved > tol:
         log.warning(
