@@ -10,16 +10,17 @@ RAD_PER_RPM = 2.0 * math.pi / 60.0
 #: Bed-to-bed scatter of the steady rpm per LAMMPS preset [1/min]: the standard
 #: deviation over 5 bed seeds at the same point, the largest of a free, a
 #: contact, a heavy-contact and a near-stall point (0 % moisture, 7.5 / 10 /
-#: 12.5 / 15 kg), measured with ``benchmarks/bench_fidelity.py`` and
-#: ``benchmarks/bench_numerics.py`` (tables in ``benchmarks/noise_floor.md``).
-#: ``fast``: 8.7 / 16.8 / 12.9 / 4.5 rpm at the 400 kPa drive of the verified
-#: calibration, with the stable-contact decks of 2026-12-15 (8.1 was the value
-#: measured before them, at a stronger drive). ``smoke``: 8.4, measured before
-#: the stable contacts, not again. One run's own standard error (its batch
-#: means) does not see it, because every run of a calibration uses the same bed
-#: seed. ``r3mm`` is not measured (five fills and runs of 32,000 spheres): its
-#: calibrations fall back to the runs' errors and seed replicates.
-BED_SCATTER_RPM = {"fast": 16.8, "smoke": 8.4}
+#: 12.5 / 15 kg), measured with ``benchmarks/bench_fidelity.py`` (tables in
+#: ``benchmarks/noise_floor.md``). ``fast``: 0.6 / 8.2 / 3.1 / 1.8 rpm at the
+#: 400 kPa drive of step 14's answer, with the preset as it is since step 14
+#: (paddle 25 mm above the floor, axis held, runs averaged from 2 s), measured
+#: 2026-12-20; the verification runs' 35 seed pairs give 7.8. Before step 14
+#: (paddle at 30 mm, averaged from 0.5 s) it was 16.8. ``smoke``: 8.4, measured
+#: before the stable contacts, not again. One run's own standard error (its
+#: batch means) does not see it, because every run of a calibration uses the
+#: same bed seed. ``r3mm`` is not measured (five fills and runs of 32,000
+#: spheres): its calibrations fall back to the runs' errors and seed replicates.
+BED_SCATTER_RPM = {"fast": 8.2, "smoke": 8.4}
 #: Degrees of freedom of a BED_SCATTER_RPM value: the 5 seeds of the point where
 #: the scatter was largest (``Settings.pool_noise`` weighs it by them).
 BED_SCATTER_DOF = 4
@@ -143,7 +144,7 @@ class Settings:
         In the verification rounds, run each point the surrogate puts in
         contact (``seed_band``) on this many bed seeds (``seed``, ``seed`` + 1,
         ...) and let the table hold their mean: one bed's steady rpm scatters
-        by up to 17 rpm there with ``fast`` (``BED_SCATTER_RPM``), as much as
+        by up to 8 rpm there with ``fast`` (``BED_SCATTER_RPM``; 17 before step 14), as much as
         the misfit, while the lab's targets are means over two runs on two
         days. The fit weighs such a point with the DEM noise of the mean,
         ``s / sqrt(n)``. 1 (the default): one bed per point.
