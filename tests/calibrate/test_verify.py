@@ -163,8 +163,8 @@ def _spy_blend(monkeypatch):
 @pytest.mark.parametrize("step", [0.5, 0.0])
 def test_a_round_that_fits_worse_is_followed_by_a_backtrack(targets, monkeypatch, step):
     """After a round whose runs fit worse than the first's, the third round is
-    run half of the way from the first round's parameters to the refitted
-    optimum (``backtrack_step``); with 0, at the optimum itself."""
+    run half of the way from the first round's parameters to the second's
+    (``backtrack_step``); with 0, at the refitted optimum."""
     from sandcal.calibrate import summary
 
     count = Recorder(SIM)
@@ -187,13 +187,18 @@ def test_a_round_that_fits_worse_is_followed_by_a_backtrack(targets, monkeypatch
     for p in ds.point.values:
         assert a.period[int(p)] == pytest.approx(float(one.period.sel(point=p)))
         assert mid.period[int(p)] == pytest.approx((a.period[int(p)] + b.period[int(p)]) / 2)
-    # the third round ran the points with sand at the blended drive, every point
+    # towards the second round's parameters (it ran there), and the third
+    # round ran the points with sand at the blended drive, every point
     sand = [c for c in sim.calls if c.mass > 0]
     for p in ds.point.values:
-        assert any(c.period == pytest.approx(mid.period[int(p)]) for c in sand)
+        assert b.period[int(p)] != pytest.approx(a.period[int(p)])
+        for want in (b.period[int(p)], mid.period[int(p)]):
+            assert any(c.period == pytest.approx(want, rel=1e-5) for c in sand)  # 6 digits
     # every round after the first ran 60 rpm slow, the backtrack too: round 1 stays the answer
     assert ds.attrs["verify_round"] == 1
-    assert "backtracked (part of the way from the best round to the refit): round 3" in summary(ds)
+    assert "backtracked (half of the way from the best round to the worse one): round 3" in summary(
+        ds
+    )
 
 
 def test_a_worse_round_is_backtracked_even_when_the_surrogate_calls_it_converged(

@@ -141,13 +141,14 @@ def verify(st: State, runner: Runner) -> None:
     A round whose runs fit worse than the best so far is followed (when a
     round is left, and even when the surrogate calls it converged: converged
     there means only that the refit would not leave a worse place) by a
-    *backtrack* (``Settings.backtrack_step``): the next
-    round is run not at the refitted optimum but part of the way to it from
-    the best round's parameters, :func:`blend`, the step shrinking by that
-    factor again after each further worse round (a trust region that shrinks
-    when the surrogate's step did not pay off)."""
+    *backtrack* (``Settings.backtrack_step``): the step from the best round
+    to the worse one did not pay off, so the next round is run part of the
+    way along it, :func:`blend` of the two rounds' parameters, not at the
+    refitted optimum (which, after a round that jumped, lies further along
+    the failed step as often as not: step 16 of ``docs/calibration.md``).
+    A backtrack that fits worse again halves the step again."""
     rounds = []  # (theta, moved, surrogate, DEM noise) of each verification round
-    chi2, backtracks, worse = [], [], 0
+    chi2, backtracks = [], []
     for k in range(st.settings.verify_rounds):
         reqs = st.unverified()
         if not reqs or runner.budget_left() <= 0:
@@ -167,23 +168,24 @@ def verify(st: State, runner: Runner) -> None:
         chi2.append(run_chi2(st))
         st.theta = optimum
         best = chi2.index(min(chi2))
-        worse = worse + 1 if best != len(chi2) - 1 else 0
-        backtrack = worse > 0 and st.settings.backtrack_step > 0
+        backtrack = best != len(chi2) - 1 and st.settings.backtrack_step > 0
         if moved <= st.settings.tol_sigma * st.sigma and not backtrack:
             log.info("verify: converged (the refit moves no point by more than %.1f rpm)", moved)
             break
         if backtrack and k + 1 < st.settings.verify_rounds:
-            step = st.settings.backtrack_step**worse
-            st.theta = blend(rounds[best][0], optimum, step)
+            step = st.settings.backtrack_step
+            st.theta = blend(rounds[best][0], theta_v, step)
             backtracks.append(len(rounds) + 1)
             log.info(
                 "verify: round %d fits worse than round %d (chi-square %.1f against %.1f): "
-                "the next round goes %.3g of the way to the refitted optimum",
+                "the next round goes %.3g of the way from round %d's parameters to round %d's",
                 len(rounds),
                 best + 1,
                 chi2[-1],
                 chi2[best],
                 step,
+                best + 1,
+                len(rounds),
             )
     if not rounds:
         return

@@ -136,10 +136,10 @@ class Settings:
     backtrack_step : float
         A verification round whose runs fit the experiment worse than an
         earlier round's is followed by one run this fraction of the way from
-        the best round's parameters to the refitted optimum (the fraction
-        raised to the k-th power after k worse rounds in a row): a trust region
-        that shrinks when the surrogate's step did not pay off. 0: every round
-        at the refitted optimum.
+        the best round's parameters to the worse round's (again from the best
+        after a backtrack that fits worse, so the step shrinks by this factor
+        each time): a line search that shrinks a step that did not pay off.
+        0: every round at the refitted optimum.
     verify_seeds : int
         In the verification rounds, run each point the surrogate puts in
         contact (``seed_band``) on this many bed seeds (``seed``, ``seed`` + 1,

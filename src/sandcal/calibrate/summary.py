@@ -164,8 +164,10 @@ def summary(ds: xr.Dataset) -> str:
         if len(chi2) > 1 and 0 < k <= len(chi2):
             how = ""
             if back:
-                how = "; backtracked (part of the way from the best round to the refit): " + (
-                    ", ".join(f"round {b}" for b in back)
+                step = json.loads(a.get("settings", "{}")).get("backtrack_step", 0.5)
+                how = (
+                    f"; backtracked ({_fraction(step)} of the way from the best round to the "
+                    "worse one): " + ", ".join(f"round {b}" for b in back)
                 )
             lines.append(
                 f"the answer is verification round {k} of {len(chi2)}, whose runs fit best "
@@ -193,3 +195,8 @@ def summary(ds: xr.Dataset) -> str:
             + (" (retried with dt_scale 0.5)" if f["retried"] else "")
         )
     return "\n".join(lines)
+
+
+def _fraction(step: float) -> str:
+    """A step of a backtrack in words ("half" for 0.5)."""
+    return {0.5: "half", 0.25: "a quarter"}.get(step, f"{step:g}")
