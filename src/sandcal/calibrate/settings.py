@@ -144,8 +144,8 @@ class Settings:
         In the verification rounds, run each point the surrogate puts in
         contact (``seed_band``) on this many bed seeds (``seed``, ``seed`` + 1,
         ...) and let the table hold their mean: one bed's steady rpm scatters
-        by up to 8 rpm there with ``fast`` (``BED_SCATTER_RPM``; 17 before step 14), as much as
-        the misfit, while the lab's targets are means over two runs on two
+        by up to 8 rpm there with ``fast`` (``BED_SCATTER_RPM``; 17 before
+        step 14), while the lab's targets are means over two runs on two
         days. The fit weighs such a point with the DEM noise of the mean,
         ``s / sqrt(n)``. 1 (the default): one bed per point.
     seed_band : tuple
