@@ -224,3 +224,121 @@ def test_a_worse_round_is_backtracked_even_when_the_surrogate_calls_it_converged
     moved = iter([0.0])
     one = calibrate(targets, SIM, settings=settings)
     assert len(json.loads(one.attrs["verify_chi2"])) == 1
+
+
+class _ShiftedRounds(Recorder):
+    """The stand-in, except that moist-sand runs (CED > 0) among calls
+    [*a*, *b*) turn *moist* rpm faster and dry-sand runs from call *b* on turn
+    *dry* times as fast (a factor: a run that turned does not stall, which
+    the surrogate's stall memory would take for a change of regime): round 1
+    fits the moist stages badly, round 2 the dry one."""
+
+    def __init__(self, sim, a, b, moist, dry):
+        super().__init__(sim)
+        self.a, self.b, self.moist, self.dry = a, b, moist, dry
+        self.results = []
+
+    def __call__(self, p):
+        from dataclasses import replace
+
+        res = super().__call__(p)
+        i = len(self.calls) - 1
+        if p.mass > 0 and p.ced > 0 and self.a <= i < self.b:
+            res = replace(res, rpm=res.rpm + self.moist)
+        elif p.mass > 0 and p.ced == 0 and i >= self.b:
+            res = replace(res, rpm=res.rpm * self.dry)
+        self.results.append(res)
+        return res
+
+
+def _calls_after(targets, rounds):
+    count = Recorder(SIM)
+    settings = Settings(verify_rounds=rounds, max_runs=300, tol_sigma=0.05, combine_tol=0.0)
+    calibrate(targets, count, settings=settings)
+    return len(count.calls)
+
+
+@pytest.mark.parametrize("tol", [0.25, 0.0])
+def test_each_moisture_takes_the_round_that_fits_it_best(targets, tol):
+    """Round 1's moist runs are 40 rpm fast, round 2's dry runs 30 % slow:
+    with the rounds' drives alike, the answer takes the dry stage (and the
+    drive) from round 1 and the moist stages from round 2, and its table holds
+    those runs; ``combine_tol`` 0 keeps one round."""
+    from sandcal.calibrate import summary
+
+    a, b = _calls_after(targets, 0), _calls_after(targets, 1)
+    sim = _ShiftedRounds(SIM, a, b, moist=40.0, dry=0.7)
+    settings = Settings(verify_rounds=2, max_runs=300, tol_sigma=0.05, combine_tol=tol)
+    ds = calibrate(targets, sim, settings=settings)
+    chi2 = json.loads(ds.attrs["verify_chi2"])
+    per = json.loads(ds.attrs["verify_stage_chi2"])
+    assert len(chi2) == 2 and len(per) == 2
+    assert [sum(d.values()) for d in per] == pytest.approx(chi2)
+    # each round fits one stage worse than the other round does
+    assert per[0]["0"] < per[1]["0"] and per[1]["2"] < per[0]["2"] and per[1]["4"] < per[0]["4"]
+    stages = json.loads(ds.attrs["verify_stage_rounds"])
+    if tol == 0.0:
+        assert len(set(stages.values())) == 1
+        assert ds.attrs["verify_round"] == 1 + chi2.index(min(chi2))
+        return
+    assert stages == {"0": 1, "2": 2, "4": 2}
+    assert ds.attrs["verify_combine_drift_rpm"] <= tol * ds.attrs["dem_noise_rpm"]
+    # the drive and the dry stage are round 1's (the calls of round 1: [a, b))
+    r1 = [c for c in sim.calls[a:b] if c.mass > 0]
+    r2 = [(c, r) for c, r in zip(sim.calls[b:], sim.results[b:], strict=True) if c.mass > 0]
+    for p in ds.point.values:
+        assert any(c.period == pytest.approx(float(ds.period.sel(point=p)), rel=1e-5) for c in r1)
+    # each moist CED is the one round 2 ran at, and its table values are round 2's runs
+    for m in (2.0, 4.0):
+        ced = float(ds.ced.sel(moisture=m))
+        assert any(c.ced == pytest.approx(ced, rel=1e-5) for c, _ in r2)
+        assert not any(c.ced == pytest.approx(ced, rel=1e-5) for c in r1 if c.ced > 0)
+        for mass in ds.mass.values:
+            for p in ds.point.values:
+                got = float(ds.model_rpm.sel(moisture=m, mass=mass, point=p))
+                if mass == 0 or not np.isfinite(got) or got == 0.0:
+                    continue  # a stalled run stands for every bed that resists no less
+                want = [  # a run there before round 1 (in the search) counts too
+                    r.rpm
+                    for c, r in zip(sim.calls, sim.results, strict=True)
+                    if c.mass == mass and c.ced == pytest.approx(ced, rel=1e-5) and c.seed == 1
+                ]
+                assert any(got == pytest.approx(w) for w in want)
+    # the combination fits better than either round, and the summary says how it was made
+    assert sum(per[r - 1][m] for m, r in stages.items()) < min(chi2)
+    text = summary(ds)
+    assert "the answer combines the verification rounds per moisture" in text
+    assert "0 % from round 1, 2 % from round 2, 4 % from round 2" in text
+
+
+def test_combine_keeps_one_round_when_the_drives_differ():
+    """``combine`` on a fake surrogate whose rpm is the period's: rounds whose
+    drives differ by more than the tolerance are not combined."""
+    from types import SimpleNamespace
+
+    from sandcal.calibrate.calibration import combine, combined
+    from sandcal.calibrate.search import Theta
+
+    def theta(period, ced):
+        return Theta({300.0: 2.0}, {300.0: period}, {0.0: 0.0, 2.0: ced}, {2.0: 900.0 + ced})
+
+    st = SimpleNamespace(
+        settings=Settings(combine_tol=0.25),
+        sigma=8.0,
+        S=object(),
+        active={(0.0, 10.0, 300.0), (2.0, 10.0, 300.0)},
+        predict=lambda key, p: 1000.0 * p.period,  # 1 rpm per ms of period
+    )
+    by_stage = [{0.0: 1.0, 2.0: 9.0}, {0.0: 5.0, 2.0: 2.0}]
+    # periods 1 ms apart: 1 rpm <= 0.25 * 8 rpm; the total falls from 7 (round 2) to 3
+    thetas = [theta(0.260, 1000.0), theta(0.261, 3000.0)]
+    choice, drift = combine(st, thetas, by_stage, best=1)
+    assert choice == {0.0: 0, 2.0: 1} and drift == pytest.approx(1.0)
+    both = combined(thetas, choice)
+    assert both.period == {300.0: 0.260} and both.ced[2.0] == 3000.0 and both.bulk[2.0] == 3900.0
+    # 3 ms apart: 3 rpm > 2 rpm, no combination; the best single round stays
+    thetas = [theta(0.260, 1000.0), theta(0.263, 3000.0)]
+    assert combine(st, thetas, by_stage, best=1) == ({0.0: 1, 2.0: 1}, 0.0)
+    # a tie goes to the best single round
+    tie = [{0.0: 1.0, 2.0: 2.0}, {0.0: 1.0, 2.0: 2.0}]
+    assert combine(st, [theta(0.26, 0.0)] * 2, tie, best=1)[0] == {0.0: 1, 2.0: 1}

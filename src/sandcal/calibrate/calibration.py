@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import itertools
 import logging
+import math
 import time
 from collections.abc import Callable, Iterable
 from dataclasses import replace
@@ -148,7 +150,7 @@ def verify(st: State, runner: Runner) -> None:
     the failed step as often as not: step 16 of ``docs/calibration.md``).
     A backtrack that fits worse again halves the step again."""
     rounds = []  # (theta, moved, surrogate, DEM noise) of each verification round
-    chi2, backtracks = [], []
+    chi2, by_stage, backtracks = [], [], []
     for k in range(st.settings.verify_rounds):
         reqs = st.unverified()
         if not reqs or runner.budget_left() <= 0:
@@ -165,7 +167,8 @@ def verify(st: State, runner: Runner) -> None:
         moved = _moved(st, theta_v)
         rounds.append((theta_v, moved, st.S, st.sigma))
         optimum, st.theta = st.theta, theta_v
-        chi2.append(run_chi2(st))
+        by_stage.append(stage_chi2(st))
+        chi2.append(sum(by_stage[-1].values()))
         st.theta = optimum
         best = chi2.index(min(chi2))
         backtrack = best != len(chi2) - 1 and st.settings.backtrack_step > 0
@@ -199,9 +202,25 @@ def verify(st: State, runner: Runner) -> None:
             chi2[-1],
             len(rounds),
         )
-    theta_v, moved, st.S, st.sigma = rounds[best]
+    choice, drift = combine(st, [r[0] for r in rounds], by_stage, best)
+    theta_v, moved, st.S, st.sigma = rounds[max(choice.values(), default=best)]
+    if set(choice.values()) != {best}:
+        theta_v = combined([r[0] for r in rounds], choice)
+        log.info(
+            "verify: the answer combines the rounds per moisture (%s; chi-square %.1f "
+            "against %.1f for round %d; the drives differ by %.1f rpm at most)",
+            ", ".join(f"{m:g} %% from round {r + 1}" for m, r in sorted(choice.items())),
+            sum(by_stage[r][m] for m, r in choice.items()),
+            chi2[best],
+            best + 1,
+            drift,
+        )
     st.theta, st.theta_fixed, st.verify_moved = theta_v, True, moved
-    st.verify_round, st.verify_chi2 = best + 1, chi2
+    st.verified_at = {m: rounds[r][0] for m, r in choice.items()}
+    st.verify_round, st.verify_chi2 = choice.get(min(choice, default=0.0), best) + 1, chi2
+    st.verify_stages = {m: r + 1 for m, r in choice.items()}
+    st.verify_stage_chi2 = [dict(c) for c in by_stage]
+    st.verify_combine_drift = drift
     st.verify_backtracks = [b for b in backtracks if b <= len(rounds)]
     tol = st.settings.tol_sigma * st.sigma
     if moved > tol:
@@ -237,8 +256,13 @@ def run_chi2(st: State) -> float:
     the mean over the point's runs at ``st.theta`` (:meth:`State.seed_runs`;
     the surrogate's value where it has none, e.g. a failed run) and sigma the
     search's own (:meth:`State.weights`)."""
+    return sum(stage_chi2(st).values())
+
+
+def stage_chi2(st: State) -> dict:
+    """:func:`run_chi2` per stage: moisture [%] -> the chi-square of its points."""
     y, _, sig = st.weights()
-    total = 0.0
+    total = {}
     for key in sorted(st.active):
         if key not in y:
             continue
@@ -250,8 +274,82 @@ def run_chi2(st: State) -> float:
             model = st.predict(key, params)
         else:
             continue
-        total += ((model - y[key]) / sig[key]) ** 2
+        total[key[0]] = total.get(key[0], 0.0) + ((model - y[key]) / sig[key]) ** 2
     return total
+
+
+def combine(st: State, thetas: list, by_stage: list, best: int) -> tuple[dict, float]:
+    """The verification round each stage's answer comes from: moisture [%] ->
+    round index, and the largest drive difference of the choice [1/min].
+
+    The stages share only the drive (period and stall torque per pressure);
+    the CED and bulk density of a moisture move only its own points. The
+    drive is that of the lowest moisture's round (the dry stage's, which sets
+    it, :func:`combined`). Another moisture may take its CED and bulk density
+    from another round, whose runs then stand for the combination, when that
+    round's drive and the reported one agree at its points: putting the one
+    in the other's place moves none of its predicted rpm by more than
+    ``Settings.combine_tol`` of the DEM noise. The choice minimizes the total
+    chi-square over the assignments allowed; *best* (the best single round)
+    wins ties."""
+    stages = sorted(by_stage[best])
+    choice = {m: best for m in stages}
+    tol = st.settings.combine_tol * st.sigma
+    if len(thetas) < 2 or tol <= 0 or st.S is None or not stages:
+        return choice, 0.0
+    n = len(thetas)
+    gap = {
+        (m, a, b): _drive_gap(st, m, thetas[a], thetas[b]) if a != b else 0.0
+        for m in stages[1:]
+        for a in range(n)
+        for b in range(n)
+    }
+    log.info(
+        "verify: a stage's rpm move by %s at most when another round's drive replaces its own "
+        "(moisture round-drive; combined within %.1f rpm)",
+        ", ".join(f"{m:g} % {a + 1}-{b + 1}: {g:.1f}" for (m, a, b), g in gap.items() if a != b),
+        tol,
+    )
+
+    def total(assign):
+        return sum(by_stage[r].get(m, math.inf) for m, r in zip(stages, assign, strict=True))
+
+    low, drift = total([best] * len(stages)), 0.0
+    for assign in itertools.product(range(n), repeat=len(stages)):
+        g = max(
+            (gap[m, r, assign[0]] for m, r in zip(stages[1:], assign[1:], strict=True)), default=0.0
+        )
+        if g <= tol and total(assign) < low:
+            choice, low, drift = dict(zip(stages, assign, strict=True)), total(assign), g
+    return choice, drift
+
+
+def combined(thetas: list, choice: dict) -> Theta:
+    """The parameters of a per-stage *choice* (:func:`combine`): the drive of
+    the lowest moisture's round (the dry stage's, which sets it), each
+    moisture's CED and bulk density from its own round."""
+    drive = thetas[choice[min(choice)]]
+    ced, bulk = dict(drive.ced), dict(drive.bulk)
+    for m, r in choice.items():
+        ced[m] = thetas[r].ced.get(m, 0.0)
+        bulk.pop(m, None)
+        if m in thetas[r].bulk:
+            bulk[m] = thetas[r].bulk[m]
+    return Theta(dict(drive.t_stall), dict(drive.period), ced, bulk)
+
+
+def _drive_gap(st: State, moisture: float, a: Theta, b: Theta) -> float:
+    """The largest change of a predicted rpm over the points with sand at
+    *moisture* when round *a*'s drive is replaced by round *b*'s [1/min]."""
+    sets = st.settings
+    swapped = replace(a, t_stall=b.t_stall, period=b.period)
+    gap = 0.0
+    for key in sorted(st.active):
+        if key[0] == moisture and key[1] > 0:
+            p_a = a.params(*key, sets.seed, sets.bulk_for(key[0]))
+            p_s = swapped.params(*key, sets.seed, sets.bulk_for(key[0]))
+            gap = max(gap, abs(st.predict(key, p_a) - st.predict(key, p_s)))
+    return gap
 
 
 def _seed_requests(st: State, reqs) -> list:

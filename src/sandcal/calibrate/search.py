@@ -335,6 +335,13 @@ class State:
     verify_round: int = 0  # the verification round whose parameters are the answer (1, 2, ...)
     verify_chi2: list = field(default_factory=list)  # each round's chi-square of its runs
     verify_backtracks: list = field(default_factory=list)  # the rounds that were backtracks
+    # verification: the parameters each moisture's table runs were made at (a
+    # per-stage choice of rounds, calibration.combine), its round, each round's
+    # chi-square per moisture, and the largest drive difference among them [1/min]
+    verified_at: dict = field(default_factory=dict)
+    verify_stages: dict = field(default_factory=dict)
+    verify_stage_chi2: list = field(default_factory=list)
+    verify_combine_drift: float = 0.0
 
     def records(self):
         """All runs in a canonical order (by cache key), so the surrogate and the
@@ -343,7 +350,7 @@ class State:
         return [self.runner.records[k] for k in sorted(self.runner.records)]
 
     def refresh(self):
-        self.theta_fixed = False
+        self.theta_fixed, self.verified_at = False, {}
         self.S, self.sigma = self.fit(self.records())
         y, ybase, sig = self.weights()
         self.theta = solve(
@@ -392,8 +399,11 @@ class State:
 
     def best_record(self, key):
         """The successful run at *key* closest (by the surrogate) to the current
-        parameters, its predicted drift [1/min], or (None, inf)."""
-        target = self.theta.params(
+        parameters, its predicted drift [1/min], or (None, inf); with a
+        verified answer, to the parameters its runs at that moisture were made
+        at (``verified_at``)."""
+        theta = self.verified_at.get(key[0], self.theta) if self.theta_fixed else self.theta
+        target = theta.params(
             key[0], key[1], key[2], self.settings.seed, self.settings.bulk_for(key[0])
         )
         best, drift = None, math.inf

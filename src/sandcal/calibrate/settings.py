@@ -140,6 +140,13 @@ class Settings:
         after a backtrack that fits worse, so the step shrinks by this factor
         each time): a line search that shrinks a step that did not pay off.
         0: every round at the refitted optimum.
+    combine_tol : float
+        After two or more verification rounds, each moisture may take its
+        CED and bulk density from the round whose runs fit that moisture
+        best (the stages share only the drive), when the chosen rounds'
+        drives agree to this fraction of the DEM noise in every predicted rpm
+        (:func:`~sandcal.calibrate.calibration.combine`). 0: the answer is
+        one round.
     verify_seeds : int
         In the verification rounds, run each point the surrogate puts in
         contact (``seed_band``) on this many bed seeds (``seed``, ``seed`` + 1,
@@ -182,6 +189,7 @@ class Settings:
     pool_noise: bool = False
     verify_rounds: int = 0
     backtrack_step: float = 0.5
+    combine_tol: float = 0.25
     verify_seeds: int = 1
     seed_band: tuple = (0.2, 0.9)
 

@@ -169,13 +169,17 @@ def summary(ds: xr.Dataset) -> str:
                     f"; backtracked ({_fraction(step)} of the way from the best round to the "
                     "worse one): " + ", ".join(f"round {b}" for b in back)
                 )
-            lines.append(
-                f"the answer is verification round {k} of {len(chi2)}, whose runs fit best "
-                "(chi-square of each round's runs: "
-                + ", ".join(f"{c:.1f}" for c in chi2)
-                + how
-                + ")"
-            )
+            stages = json.loads(a.get("verify_stage_rounds", "{}"))
+            if len(set(stages.values())) > 1:
+                lines.append(_combined(a, stages, chi2, how))
+            else:
+                lines.append(
+                    f"the answer is verification round {k} of {len(chi2)}, whose runs fit best "
+                    "(chi-square of each round's runs: "
+                    + ", ".join(f"{c:.1f}" for c in chi2)
+                    + how
+                    + ")"
+                )
         if "model_beds" in ds:
             beds = ds["model_beds"].values
             multi = beds[np.isfinite(beds) & (beds > 1)]
@@ -195,6 +199,24 @@ def summary(ds: xr.Dataset) -> str:
             + (" (retried with dt_scale 0.5)" if f["retried"] else "")
         )
     return "\n".join(lines)
+
+
+def _combined(a, stages: dict, chi2: list, how: str) -> str:
+    """The summary's line for an answer that combines verification rounds per
+    moisture (``calibration.combine``)."""
+    per = json.loads(a.get("verify_stage_chi2", "[]"))
+    got = sum(per[r - 1][m] for m, r in stages.items())
+    return (
+        "the answer combines the verification rounds per moisture, each stage's CED and "
+        "bulk density from the round whose runs fit it best ("
+        + ", ".join(f"{m} % from round {r}" for m, r in stages.items())
+        + f"; the drive from round {stages[min(stages, key=float)]}, the rounds' drives "
+        f"agreeing within {float(a.get('verify_combine_drift_rpm', 0.0)):.1f} rpm): "
+        f"chi-square {got:.1f} (each of the {len(chi2)} rounds alone: "
+        + ", ".join(f"{c:.1f}" for c in chi2)
+        + how
+        + ")"
+    )
 
 
 def _fraction(step: float) -> str:
