@@ -106,9 +106,10 @@ def add_arguments(p):
         help="after the search, run every point with sand at the final parameters and solve "
         "again, up to N times (until converged); the answer is the round whose runs fit the "
         "experiment best, so the model table is the model at its answer; a round that fits "
-        "worse than an earlier one is followed by one half of the way back (a backtrack) "
-        "(default 3; 0: the table holds the closest runs, up to the tolerance away, as the "
-        "surrogate judges)",
+        "worse than an earlier one is followed by one half of the way back (a backtrack); "
+        "a moisture whose points fit better in another round takes its CED and bulk density "
+        "from there when the two rounds' drives agree at its points (default 3; 0: the "
+        "table holds the closest runs, up to the tolerance away, as the surrogate judges)",
     )
     p.add_argument(
         "--verify-seeds",
