@@ -15,14 +15,19 @@ the bulk density too) from these points, each with the noise sigma:
 
     se(CED) >= sigma / sqrt(sum_i slope_i^2)
 
-for sigma = the preset's bed-to-bed floor (``BED_SCATTER_RPM``, 16.8 rpm with
-``fast``), that floor over sqrt(N) for N beds per point, and 8.1 rpm (the
-floor measured before the contact fix). Relative to the middle CED of
+for sigma = the preset's bed-to-bed floor (``BED_SCATTER_RPM``, 8.2 rpm with
+``fast``; 16.8 when this was first measured), that floor over sqrt(N) for N
+beds per point, and 8.1 rpm (the floor measured before the contact fix).
+Relative to the middle CED of
 ``--ced`` (the truth of the self-consistency check at 2 % is 12,000 J/m^3),
 this is the smallest relative standard error any search can reach with those
 points, against issue 9's goal of 25 %. The bound is linear: where the
 response jumps (a stall at one CED and not at the next) the slope over the
 range overstates what a fit near the truth sees.
+
+``--drive-from processed/calibration.nc --bulk-density 1045`` runs the same
+at a calibration's drive and bulk density instead (the probe that
+``docs/calibration.md``, "Where the model misses", asks for).
 """
 
 from __future__ import annotations
@@ -49,6 +54,19 @@ def bound(slopes: list[float], sigma: float) -> float:
     return sigma / math.sqrt(info) if info > 0 else math.inf
 
 
+def _with_drive(truth, path):
+    """*truth* with the drive (period, stall torque per point) of the
+    calibration result at *path*."""
+    from dataclasses import replace
+
+    import xarray as xr
+
+    with xr.open_dataset(path) as ds:
+        period = {float(p): float(ds.period.sel(point=p)) for p in POINTS}
+        t_stall = {float(p): float(ds.t_stall.sel(point=p)) for p in POINTS}
+    return replace(truth, period=period, t_stall=t_stall)
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--preset", default="fast")
@@ -58,10 +76,25 @@ def main() -> int:
     ap.add_argument("--workers", type=int, default=1)
     ap.add_argument("--workdir", default=None)
     ap.add_argument("--json", default=None)
+    ap.add_argument(
+        "--bulk-density",
+        type=float,
+        default=None,
+        help="bulk density [kg/m^3] of the beds (default: labdata/bulk_density.csv's)",
+    )
+    ap.add_argument(
+        "--drive-from",
+        default=None,
+        metavar="CALIBRATION_NC",
+        help="take the period and stall torque per point from a calibration result "
+        "(processed/calibration.nc) instead of the self-consistency truth",
+    )
     args = ap.parse_args()
     ceds = [float(c) for c in args.ced.split(",")]
     truth = study_truth({2.0: 12000.0, 4.0: 21000.0})
-    rho = truth.bulk_density[args.moisture]
+    if args.drive_from:
+        truth = _with_drive(truth, args.drive_from)
+    rho = args.bulk_density or truth.bulk_density[args.moisture]
     masses = [m for m in STUDY_SELECTION[args.moisture] if m > 0]
     work = Path(args.workdir or tempfile.mkdtemp(prefix="bench_ced_"))
     sim = Simulator(args.preset, workdir=work / args.preset, mpi_ranks=1)
