@@ -152,7 +152,9 @@ def summary(ds: xr.Dataset) -> str:
         done = (
             "every point with sand was run at the reported parameters"
             if n_off == 0
-            else f"{n_off} points with sand were not run at them (--max-runs)"
+            else f"{n_off} points with sand were not run at them (--max-runs stopped the "
+            "round, or before it their closest run looked the same, both stalled, and the "
+            "refit no longer says so)"
         )
         lines.append(
             f"verified: {done}; refitted on the verification runs, the surrogate would "
