@@ -148,7 +148,12 @@ def verify(st: State, runner: Runner) -> None:
     way along it, :func:`blend` of the two rounds' parameters, not at the
     refitted optimum (which, after a round that jumped, lies further along
     the failed step as often as not: step 16 of ``docs/calibration.md``).
-    A backtrack that fits worse again halves the step again."""
+    A backtrack that fits worse again halves the step again.
+
+    After two or more rounds each moisture may take its CED and bulk density
+    from the round whose runs fit it best, where the rounds' drives agree at
+    its points (:func:`combine`); ``st.verified_at`` then holds, per moisture,
+    the parameters its table runs were made at."""
     rounds = []  # (theta, moved, surrogate, DEM noise) of each verification round
     chi2, by_stage, backtracks = [], [], []
     for k in range(st.settings.verify_rounds):
@@ -209,7 +214,7 @@ def verify(st: State, runner: Runner) -> None:
         log.info(
             "verify: the answer combines the rounds per moisture (%s; chi-square %.1f "
             "against %.1f for round %d; the drives differ by %.1f rpm at most)",
-            ", ".join(f"{m:g} %% from round {r + 1}" for m, r in sorted(choice.items())),
+            ", ".join(f"{m:g} % from round {r + 1}" for m, r in sorted(choice.items())),
             sum(by_stage[r][m] for m, r in choice.items()),
             chi2[best],
             best + 1,
@@ -305,8 +310,8 @@ def combine(st: State, thetas: list, by_stage: list, best: int) -> tuple[dict, f
         for b in range(n)
     }
     log.info(
-        "verify: a stage's rpm move by %s at most when another round's drive replaces its own "
-        "(moisture round-drive; combined within %.1f rpm)",
+        "verify: putting one round's drive in place of another's moves a moisture's predicted "
+        "rpm by at most %s (moisture, round-drive; rounds combine within %.1f rpm)",
         ", ".join(f"{m:g} % {a + 1}-{b + 1}: {g:.1f}" for (m, a, b), g in gap.items() if a != b),
         tol,
     )

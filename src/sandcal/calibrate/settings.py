@@ -143,8 +143,9 @@ class Settings:
     combine_tol : float
         After two or more verification rounds, each moisture may take its
         CED and bulk density from the round whose runs fit that moisture
-        best (the stages share only the drive), when the chosen rounds'
-        drives agree to this fraction of the DEM noise in every predicted rpm
+        best (the stages share only the drive), when that round's drive and
+        the reported one (the dry stage's round's) agree at the moisture's
+        points to this fraction of the DEM noise in every predicted rpm
         (:func:`~sandcal.calibrate.calibration.combine`). 0: the answer is
         one round.
     verify_seeds : int
