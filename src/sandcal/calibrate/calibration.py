@@ -128,7 +128,7 @@ def verify(st: State, runner: Runner) -> None:
     these).
 
     The answer is the verified parameters whose runs fit the experiment best
-    (the lowest chi-square over the search's points, :func:`run_chi2`): the
+    (the lowest chi-square over the search's points, :func:`stage_chi2`, summed): the
     last round's when they fit no worse than an earlier round's, since a round
     whose response jumps (a stall, a cleared channel) can fit worse than the
     one before it. The parameters stay those the chosen runs were made at
@@ -255,17 +255,13 @@ def blend(a: Theta, b: Theta, step: float) -> Theta:
     )
 
 
-def run_chi2(st: State) -> float:
-    """Chi-square of the runs at ``st.theta`` against the experiment: the sum
-    over the search's points of ((model - experiment) / sigma)^2, the model
-    the mean over the point's runs at ``st.theta`` (:meth:`State.seed_runs`;
-    the surrogate's value where it has none, e.g. a failed run) and sigma the
-    search's own (:meth:`State.weights`)."""
-    return sum(stage_chi2(st).values())
-
-
 def stage_chi2(st: State) -> dict:
-    """:func:`run_chi2` per stage: moisture [%] -> the chi-square of its points."""
+    """Chi-square of the runs at ``st.theta`` against the experiment, per
+    stage (moisture [%] -> its sum): the sum over the stage's points of
+    ((model - experiment) / sigma)^2, the model the mean over the point's
+    runs at ``st.theta`` (:meth:`State.seed_runs`; the surrogate's value where
+    it has none, e.g. a failed run) and sigma the search's own
+    (:meth:`State.weights`)."""
     y, _, sig = st.weights()
     total = {}
     for key in sorted(st.active):
@@ -346,15 +342,8 @@ def combined(thetas: list, choice: dict) -> Theta:
 def _drive_gap(st: State, moisture: float, a: Theta, b: Theta) -> float:
     """The largest change of a predicted rpm over the points with sand at
     *moisture* when round *a*'s drive is replaced by round *b*'s [1/min]."""
-    sets = st.settings
     swapped = replace(a, t_stall=b.t_stall, period=b.period)
-    gap = 0.0
-    for key in sorted(st.active):
-        if key[0] == moisture and key[1] > 0:
-            p_a = a.params(*key, sets.seed, sets.bulk_for(key[0]))
-            p_s = swapped.params(*key, sets.seed, sets.bulk_for(key[0]))
-            gap = max(gap, abs(st.predict(key, p_a) - st.predict(key, p_s)))
-    return gap
+    return _largest_change(st, a, swapped, moisture)
 
 
 def _seed_requests(st: State, reqs) -> list:
@@ -375,11 +364,17 @@ def _seed_requests(st: State, reqs) -> list:
 def _moved(st: State, theta_v) -> float:
     """The largest change of a predicted rpm over the points with sand between
     the current optimum ``st.theta`` and *theta_v* [1/min]."""
+    return _largest_change(st, st.theta, theta_v)
+
+
+def _largest_change(st: State, a: Theta, b: Theta, moisture: float | None = None) -> float:
+    """The largest change of a predicted rpm between parameters *a* and *b*
+    over the points with sand (at *moisture* only, when given) [1/min]."""
     sets = st.settings
-    moved = 0.0
+    change = 0.0
     for key in sorted(st.active):
-        if key[1] > 0:
-            p_opt = st.theta.params(*key, sets.seed, sets.bulk_for(key[0]))
-            p_v = theta_v.params(*key, sets.seed, sets.bulk_for(key[0]))
-            moved = max(moved, abs(st.predict(key, p_opt) - st.predict(key, p_v)))
-    return moved
+        if key[1] > 0 and moisture in (None, key[0]):
+            p_a = a.params(*key, sets.seed, sets.bulk_for(key[0]))
+            p_b = b.params(*key, sets.seed, sets.bulk_for(key[0]))
+            change = max(change, abs(st.predict(key, p_a) - st.predict(key, p_b)))
+    return change
