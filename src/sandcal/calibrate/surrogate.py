@@ -62,6 +62,18 @@ def stalled_runs(records: list[Record]) -> list:
     ]
 
 
+def _anchor_line(rows):
+    """``(a, b, wm, lo, hi)``: the mean log-ratio *a* of the anchor *rows*
+    ``(w, ratio, ...)`` and its slope *b* in ``w`` about their mean speed
+    *wm* (ridge 1 in the slope), ``[lo, hi]`` the speeds they span."""
+    v = np.asarray(rows, float)
+    w_, r_ = v[:, 0], v[:, 1]
+    wm = float(np.mean(w_))
+    dw = w_ - wm
+    b = float(np.sum(dw * (r_ - r_.mean())) / (np.sum(dw**2) + 1.0)) if w_.size > 1 else 0.0
+    return (float(r_.mean()), b, wm, float(w_.min()), float(w_.max()))
+
+
 def bulk_factor(bulk):
     """``rho / RHO_REF``; a bulk density of 0 (the simulator's default) counts as RHO_REF."""
     return np.where(np.asarray(bulk) > 0, np.asarray(bulk, float) / RHO_REF, 1.0)
@@ -80,6 +92,10 @@ class Surrogate:
     constraints ``T_s(0) >= T_stall``. With the torque balance
     ``T_stall (1 - w/w0) - c w = T_s(w)`` the steady speed is closed-form.
     """
+
+    #: Lower bound of the CED coefficient ``g`` (the torque rises with the CED;
+    #: letting it fall predicts new runs far worse, ``bench_surrogate.py``).
+    G_MIN = 0.0
 
     def __init__(self, records: list[Record], friction: dict, t_guess: float):
         self.friction = friction  # point -> c [N m s], plus None -> global
@@ -147,26 +163,20 @@ class Surrogate:
         fit = least_squares(
             resid,
             q0,
-            bounds=([-30, 0.0, 0.0, BETA_MIN, 0.0], [30, 10.0, 100.0, 1.0, ONSET_MAX]),
+            bounds=([-30, 0.0, self.G_MIN, BETA_MIN, 0.0], [30, 10.0, 100.0, 1.0, ONSET_MAX]),
             method="trf",
         )
         self.q = fit.x
         # anchoring: log-ratio measured/fitted per (group, mass), linear in w
-        acc: dict = {}
+        self.anchors: dict = {}
         for mm, ee, ww, tt, stalled, r, rr in rows:
             if stalled:
                 continue
             ratio = math.log(tt) - float(np.log(self._A(self.q, mm, ee, rr) * (1 + self.q[3] * ww)))
             groups = {tag[0] for tag in r.tags if tag[1] == mm} or {None}
             for g in groups:
-                acc.setdefault((g, mm), []).append((ww, ratio))
-        self.corr = {}
-        for k, v in acc.items():
-            w_, r_ = np.array(v).T
-            wm = float(np.mean(w_))
-            dw = w_ - wm
-            b = float(np.sum(dw * (r_ - r_.mean())) / (np.sum(dw**2) + 1.0)) if w_.size > 1 else 0.0
-            self.corr[k] = (float(r_.mean()), b, wm, float(w_.min()), float(w_.max()))
+                self.anchors.setdefault((g, mm), []).append((ww, ratio, ee, _bulk(rr)))
+        self.corr = {k: _anchor_line(v) for k, v in self.anchors.items()}
         self.breakaway = self._breakaway(rows)
 
     def _breakaway(self, rows) -> float:
@@ -188,7 +198,14 @@ class Surrogate:
                 cap = min(cap, ratio)
         return max(1.0, min(need, (1.0 - 1e-6) * cap))
 
-    def _corr(self, group, mass):
+    def _corr(self, group, mass, ced=0.0, bulk=0.0):
+        """The anchor ``(a, b, wm, lo, hi)`` of a bed of *mass* [kg] in
+        moisture *group*: the log-ratio ``a + b (w - wm)`` of measured to
+        fitted torque, *w* clipped to ``[lo, hi]``; the line through every run
+        of that group and mass (falling back to the dry runs of that mass),
+        whatever their CED and bulk density. (A line weighted by how near a
+        run's CED and bulk density are to this bed's, *ced* and *bulk*,
+        predicts new runs no better: ``benchmarks/bench_surrogate.py``.)"""
         return self.corr.get((group, mass), self.corr.get((0.0, mass), (0.0, 0.0, 0.0, 0.0, 0.0)))
 
     def torque(self, group, mass, ced, w, bulk=0.0):
@@ -196,7 +213,7 @@ class Surrogate:
         *bulk* [kg/m^3] (0: the simulator's default)."""
         if mass <= 0:
             return 0.0
-        a, b, wm, lo, hi = self._corr(group, mass)
+        a, b, wm, lo, hi = self._corr(group, mass, ced, bulk)
         k = a + b * (min(max(w, lo), hi) - wm)
         q = self.q
         f = bulk / RHO_REF if bulk > 0 else 1.0  # scalar form of _A (called in loops)

@@ -1,0 +1,257 @@
+"""How well does the surrogate predict a DEM run it has not seen?
+
+    python benchmarks/bench_surrogate.py PROCESSED [--floor 8.2] [--json out.json]
+
+The search steers by the surrogate (``sandcal.calibrate.surrogate``): it
+moves the parameters to where the surrogate, fitted to the runs so far,
+predicts the best fit, and runs the DEM there. So the figure that matters is
+the error of a prediction for a run that was not yet made. This benchmark
+measures it *prequentially* (Dawid 1984) on a finished calibration's run
+cache, with no new simulations:
+
+1. It replays ``sandcal calibrate`` with the demo's arguments on a copy of
+   ``PROCESSED/cache/runs`` (the `fast` noise floor set to ``--floor``) with a
+   simulator that runs nothing, which gives every cached run on the
+   calibration's path its targets (moisture, mass, point). A run the cache
+   lacks fails at once; the replay then goes on as far as the cache reaches.
+2. The runs on that path are put in the order they were made (the cache's
+   ``created`` time). For each batch made at the same time, the surrogate is
+   fitted to the runs made before it and predicts the batch's rpm.
+3. It prints the RMS, the median and the largest of prediction - run, over
+   the runs with sand, per moisture, and apart for the runs whose bed (CED and
+   bulk density at that moisture) no earlier run had: those are the moves the
+   search makes.
+
+``--variant`` picks a surrogate (``current``, or a candidate defined below),
+so a change to the surrogate is measured on the same runs as today's.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import pickle
+import shutil
+import sys
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from sandcal.calibrate import settings as cal_settings
+from sandcal.calibrate.calibration import search
+from sandcal.calibrate.search import friction
+from sandcal.calibrate.surrogate import RHO_REF, Surrogate
+from sandcal.pipeline import _calibration_inputs
+from sandcal.seam import SimResult
+
+GAP_S = 5.0  # runs made within this many seconds of each other form one batch
+
+
+class Offline:
+    """The DEM simulator's identity (so the cache keys match) that runs nothing."""
+
+    def __init__(self, sim):
+        self.sim = sim
+        self.t_stall_guess = getattr(sim, "t_stall_guess", None)
+
+    def identity(self):
+        return self.sim.identity()
+
+    def estimate_cost(self, params):
+        return self.sim.estimate_cost(params)
+
+    def __call__(self, params):
+        return SimResult("failed", reason="not in the cache (bench_surrogate runs nothing)")
+
+
+def tagged_runs(processed: Path, floor: float):
+    """The cached runs on the replayed calibration's path, with their targets
+    and creation times, and the calibration's problem."""
+    cal_settings.BED_SCATTER_RPM["fast"] = floor
+    work = Path(tempfile.mkdtemp(prefix="bench_surrogate_"))
+    shutil.copytree(processed / "cache" / "runs", work / "cache" / "runs")
+    for name in ("trendlines.nc",):
+        shutil.copy(processed / name, work / name)
+    sim, _, targets, settings = _calibration_inputs(
+        work,
+        "dem",
+        points=(300.0, 400.0, 500.0),
+        moistures=None,
+        preset="fast",
+        verify_rounds=3,
+        verify_seeds=2,
+    )
+    st, _ = search(
+        targets,
+        Offline(sim),
+        points=(300.0, 400.0, 500.0),
+        cache=work / "cache" / "runs",
+        settings=settings,
+    )
+    created = {}
+    for f in (processed / "cache" / "runs").glob("*.json"):
+        d = json.loads(f.read_text())
+        created[d["key"]] = np.datetime64(d["created"].replace("+00:00", ""))
+    recs = [r for r in st.records() if r.cached and r.key in created and r.tags]
+    shutil.rmtree(work, ignore_errors=True)
+    return recs, created, st.problem, settings
+
+
+def batches(recs, created):
+    """The runs in the order they were made, cut where more than GAP_S passed."""
+    order = sorted(recs, key=lambda r: created[r.key])
+    out, cur, last = [], [], None
+    for r in order:
+        t = created[r.key]
+        if last is not None and (t - last) / np.timedelta64(1, "s") > GAP_S and cur:
+            out.append(cur)
+            cur = []
+        cur.append(r)
+        last = t
+    if cur:
+        out.append(cur)
+    return out
+
+
+def _bed(r, moisture):
+    return (moisture, round(r.params.ced, 3), round(r.params.bulk_density, 3))
+
+
+def prequential(recs, created, problem, guess, make=Surrogate, min_train=10):
+    """Rows ``(moisture, mass, point, run rpm, predicted rpm, new bed)`` for
+    each run with sand predicted from the runs made before its batch."""
+    rows, seen = [], []
+    beds = set()
+    for batch in batches(recs, created):
+        train = list(seen)
+        with_sand = [r for r in train if r.ok and r.params.mass > 0]
+        if len(with_sand) >= min_train:
+            S = make(train, friction(train, problem), guess)
+            for r in batch:
+                if not r.ok or r.params.mass <= 0 or r.replicate_of:
+                    continue
+                for mo, m, p in sorted(r.tags):
+                    pr = S.rpm(mo, m, r.params.ced, r.params.period, r.params.t_stall, p,
+                               r.params.bulk_density)  # fmt: skip
+                    rows.append((mo, m, p, r.result.rpm, pr, _bed(r, mo) not in beds))
+        seen.extend(batch)
+        for r in batch:
+            for mo, m, _ in r.tags:
+                if m > 0:
+                    beds.add(_bed(r, mo))
+    return rows
+
+
+def summary(rows) -> dict:
+    """RMS / median / max of prediction - run [1/min], overall and by group."""
+
+    def stats(sel):
+        d = np.array([pr - y for (_, _, _, y, pr, _) in sel])
+        if d.size == 0:
+            return {"n": 0}
+        return {
+            "n": int(d.size),
+            "rms": float(np.sqrt(np.mean(d**2))),
+            "median_abs": float(np.median(np.abs(d))),
+            "max_abs": float(np.max(np.abs(d))),
+        }
+
+    out = {"all": stats(rows)}
+    for mo in sorted({r[0] for r in rows}):
+        out[f"{mo:g} %"] = stats([r for r in rows if r[0] == mo])
+    out["new bed"] = stats([r for r in rows if r[5]])
+    out["seen bed"] = stats([r for r in rows if not r[5]])
+    return out
+
+
+class LocalAnchors(Surrogate):
+    """The surrogate with anchors weighted by how near a run's bed is: a run
+    at CED ``E'`` and bulk density ``rho'`` counts for a bed at ``(E, rho)``
+    with the weight ``exp(-d^2/2)``, ``d^2 = (dx/ced_scale)^2 +
+    (du/bulk_scale)^2``, ``x = log(1 + E/1000 J/m^3)``, ``u = log(rho)``; the
+    mean is shrunk towards no correction by *prior* pseudo-runs (a bed far
+    from every run takes the global fit)."""
+
+    ced_scale, bulk_scale, prior = 0.5, 0.1, 0.5
+
+    def _corr(self, group, mass, ced=0.0, bulk=0.0):
+        key = (group, mass) if (group, mass) in self.anchors else (0.0, mass)
+        if key not in self.anchors:
+            return (0.0, 0.0, 0.0, 0.0, 0.0)
+        memo = self.__dict__.setdefault("_memo", {})
+        if (key, ced, bulk) not in memo:
+            v = np.asarray(self.anchors[key], float)
+            w_, r_ = v[:, 0], v[:, 1]
+            dx = (np.log1p(v[:, 2] / 1000.0) - math.log1p(ced / 1000.0)) / self.ced_scale
+            du = (np.log(v[:, 3]) - math.log(bulk if bulk > 0 else RHO_REF)) / self.bulk_scale
+            k = np.exp(-0.5 * (dx**2 + du**2))
+            sk = float(k.sum())
+            wm = float(np.sum(k * w_) / sk) if sk > 0 else float(np.mean(w_))
+            rm = float(np.sum(k * r_) / sk) if sk > 0 else 0.0
+            a = float(np.sum(k * r_) / (sk + self.prior)) if sk + self.prior > 0 else 0.0
+            dw = w_ - wm
+            b = (
+                float(np.sum(k * dw * (r_ - rm)) / (np.sum(k * dw**2) + 1.0))
+                if w_.size > 1
+                else 0.0
+            )
+            memo[key, ced, bulk] = (a, b, wm, float(w_.min()), float(w_.max()))
+        return memo[key, ced, bulk]
+
+
+def _local(**kw):
+    return type("Local", (LocalAnchors,), kw)
+
+
+class FreeG(Surrogate):
+    """The surrogate with a CED coefficient that may be negative (the torque
+    may fall with the CED, as a cohesive bed that holds its channel does)."""
+
+    G_MIN = -1.0 / 11.0  # the torque stays positive up to CED 110,000 J/m^3
+
+
+VARIANTS = {
+    "g-free": FreeG,
+    "current": Surrogate,
+    "local": _local(),
+    "local-wide": _local(ced_scale=1.0, bulk_scale=0.2),
+    "local-narrow": _local(ced_scale=0.25, bulk_scale=0.05),
+    "local-noprior": _local(prior=0.0),
+    "local-prior2": _local(prior=2.0),
+}
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("processed", type=Path)
+    ap.add_argument("--floor", type=float, default=cal_settings.BED_SCATTER_RPM["fast"])
+    ap.add_argument("--variant", default="current", choices=[*sorted(VARIANTS), "all"])
+    ap.add_argument("--json", default=None)
+    ap.add_argument("--pickle", default=None, help="reuse the replay's runs from this file")
+    args = ap.parse_args(argv)
+    if args.pickle and Path(args.pickle).exists():
+        recs, created, problem, settings = pickle.loads(Path(args.pickle).read_bytes())
+    else:
+        recs, created, problem, settings = tagged_runs(args.processed, args.floor)
+        if args.pickle:
+            Path(args.pickle).write_bytes(pickle.dumps((recs, created, problem, settings)))
+    print(f"{len(recs)} cached runs on the replayed path, {len(batches(recs, created))} batches")
+    res = {}
+    for name in [args.variant] if args.variant != "all" else sorted(VARIANTS):
+        rows = prequential(recs, created, problem, settings.t_stall_guess, VARIANTS[name])
+        res[name] = summary(rows)
+        for group, s in res[name].items():
+            if s["n"]:
+                print(
+                    f"{name:>10} {group:>9}: n {s['n']:3d}  RMS {s['rms']:6.1f}  "
+                    f"median {s['median_abs']:5.1f}  max {s['max_abs']:6.1f} rpm"
+                )
+    if args.json:
+        Path(args.json).write_text(json.dumps(res, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,79 @@
+"""benchmarks/bench_surrogate.py predicts each run only from the runs made
+before it (prequentially), and its figures are those of the predictions."""
+
+import importlib.util
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from sandcal.calibrate import Settings
+from sandcal.calibrate.calibration import search
+from sandcal.standin import StandIn, make_targets
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(scope="module")
+def bench():
+    spec = importlib.util.spec_from_file_location(
+        "bench_surrogate", ROOT / "benchmarks" / "bench_surrogate.py"
+    )
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules["bench_surrogate"] = mod
+    spec.loader.exec_module(mod)
+    yield mod
+    sys.modules.pop("bench_surrogate", None)
+
+
+@pytest.fixture(scope="module")
+def runs():
+    sim = StandIn()
+    settings = Settings(bulk_density={0.0: 1550.0, 2.0: 1318.0, 4.0: 1290.0}, calibrate_bulk=True)
+    st, _ = search(make_targets(sim, seed=3), sim, settings=settings)
+    recs = [r for r in st.records() if r.tags]
+    t0 = np.datetime64("2026-12-21T00:00:00")
+    # pairs of runs 2 s apart (one batch each), the pairs 60 s apart
+    created = {
+        r.key: t0 + np.timedelta64(60 * (i // 2) + 2 * (i % 2), "s") for i, r in enumerate(recs)
+    }
+    return recs, created, st.problem, settings
+
+
+def test_batches_cut_where_more_than_the_gap_passed(bench, runs):
+    recs, created, _, _ = runs
+    out = bench.batches(recs, created)
+    assert [len(b) for b in out[:-1]] == [2] * (len(recs) // 2)
+    assert sum(len(b) for b in out) == len(recs)
+
+
+def test_each_prediction_uses_only_the_runs_made_before_its_batch(bench, runs):
+    recs, created, problem, settings = runs
+    trained_on = []
+
+    class Recorder(bench.Surrogate):
+        def __init__(self, records, friction, guess):
+            trained_on.append({r.key for r in records})
+            super().__init__(records, friction, guess)
+
+    rows = bench.prequential(recs, created, problem, settings.t_stall_guess, Recorder)
+    assert rows and trained_on
+    order = bench.batches(recs, created)
+    firsts = {min(created[r.key] for r in b) for b in order}
+    for keys in trained_on:
+        latest = max(created[k] for k in keys)
+        # the training set is every run before some batch, and none of it or after
+        start = min(t for t in firsts if t > latest)
+        assert keys == {r.key for r in recs if created[r.key] < start}
+
+
+def test_summary_is_the_rms_median_and_max_of_prediction_minus_run(bench):
+    rows = [(0.0, 10.0, 300.0, 100.0, 103.0, True), (2.0, 7.5, 400.0, 50.0, 46.0, False)]
+    s = bench.summary(rows)
+    assert s["all"]["rms"] == pytest.approx(math.sqrt((9 + 16) / 2))
+    assert s["all"]["median_abs"] == pytest.approx(3.5)
+    assert s["all"]["max_abs"] == pytest.approx(4.0)
+    assert s["new bed"]["n"] == 1 and s["new bed"]["rms"] == pytest.approx(3.0)
+    assert s["2 %"]["rms"] == pytest.approx(4.0)
