@@ -342,3 +342,46 @@ def test_combine_keeps_one_round_when_the_drives_differ():
     # a tie goes to the best single round
     tie = [{0.0: 1.0, 2.0: 2.0}, {0.0: 1.0, 2.0: 2.0}]
     assert combine(st, [theta(0.26, 0.0)] * 2, tie, best=1)[0] == {0.0: 1, 2.0: 1}
+
+
+def test_a_moist_stage_takes_a_complete_run_set_of_the_search_that_fits_clearly_better(targets):
+    """Round 1's moist runs are 40 rpm fast: each moist stage then takes its
+    CED, bulk density and table from a complete set of the search's own runs
+    at one bed (``calibration.run_sets``), whose chi-square beats the round's
+    by more than the likelihood-ratio margin; the drive stays round 1's."""
+    from scipy.stats import chi2 as chi2_dist
+
+    from sandcal.calibrate import summary
+    from sandcal.calibrate.calibration import set_margin
+
+    a = _calls_after(targets, 0)
+    sim = _ShiftedRounds(SIM, a, 10**9, moist=40.0, dry=1.0)
+    settings = Settings(verify_rounds=1, max_runs=300, tol_sigma=0.05, combine_tol=0.25)
+    ds = calibrate(targets, sim, settings=settings)
+    sets = json.loads(ds.attrs["verify_stage_sets"])
+    per = json.loads(ds.attrs["verify_stage_chi2"])
+    assert set(sets) == {"2", "4"}
+    assert json.loads(ds.attrs["verify_stage_rounds"]) == {"0": 1, "2": 0, "4": 0}
+    for m, s in sets.items():
+        assert s["chi2"] + set_margin(settings, float(m)) < per[0][m]
+        assert "stage 3" in s["runs"]
+    dof = 1 + int(settings.bulk_calibrated(2.0))  # the CED, and the bulk density if calibrated
+    assert set_margin(settings, 2.0) == pytest.approx(chi2_dist.ppf(0.95, dof))
+    # the drive is round 1's; each moist table value is a run of the search, none of round 1
+    r1 = [c for c in sim.calls[a:] if c.mass > 0]
+    for p in ds.point.values:
+        assert any(c.period == pytest.approx(float(ds.period.sel(point=p)), rel=1e-5) for c in r1)
+    for m in (2.0, 4.0):
+        ced = float(ds.ced.sel(moisture=m))
+        for mass in ds.mass.values[ds.mass.values > 0]:
+            for p in ds.point.values:
+                got = float(ds.model_rpm.sel(moisture=m, mass=mass, point=p))
+                if not np.isfinite(got):
+                    continue
+                early = [
+                    r.rpm
+                    for c, r in zip(sim.calls[:a], sim.results[:a], strict=True)
+                    if c.mass == mass and c.ced == pytest.approx(ced, rel=1e-5)
+                ]
+                assert any(got == pytest.approx(w) for w in early)
+    assert "from the runs of 'stage 3" in summary(ds)

@@ -152,8 +152,9 @@ def verify(st: State, runner: Runner) -> None:
 
     After two or more rounds each moisture may take its CED and bulk density
     from the round whose runs fit it best, where the rounds' drives agree at
-    its points (:func:`combine`); ``st.verified_at`` then holds, per moisture,
-    the parameters its table runs were made at."""
+    its points (:func:`combine`), or from a complete set of the search's own
+    runs of that stage at one bed (:func:`run_sets`); ``st.verified_at`` then
+    holds, per moisture, the parameters its table runs were made at."""
     rounds = []  # (theta, moved, surrogate, DEM noise) of each verification round
     chi2, by_stage, backtracks = [], [], []
     for k in range(st.settings.verify_rounds):
@@ -207,23 +208,38 @@ def verify(st: State, runner: Runner) -> None:
             chi2[-1],
             len(rounds),
         )
-    choice, drift = combine(st, [r[0] for r in rounds], by_stage, best)
-    theta_v, moved, st.S, st.sigma = rounds[max(choice.values(), default=best)]
+    thetas = [r[0] for r in rounds]
+    sets = run_sets(st, thetas) if st.settings.combine_tol > 0 else []
+    # a run set competes with the rounds by its chi-square plus the margin
+    margin = [{m: c + set_margin(st.settings, m) for m, c in x[2].items()} for x in sets]
+    choice, drift = combine(st, thetas + [x[0] for x in sets], by_stage + margin, best)
+    n = len(rounds)
+    theta_v, moved, st.S, st.sigma = rounds[
+        max((r for r in choice.values() if r < n), default=best)
+    ]
+    thetas += [x[0] for x in sets]
+    per = by_stage + [x[2] for x in sets]
     if set(choice.values()) != {best}:
-        theta_v = combined([r[0] for r in rounds], choice)
+        theta_v = combined(thetas, choice)
         log.info(
             "verify: the answer combines the rounds per moisture (%s; chi-square %.1f "
             "against %.1f for round %d; the drives differ by %.1f rpm at most)",
-            ", ".join(f"{m:g} % from round {r + 1}" for m, r in sorted(choice.items())),
-            sum(by_stage[r][m] for m, r in choice.items()),
+            ", ".join(
+                f"{m:g} % from " + (f"round {r + 1}" if r < n else f"the runs of {sets[r - n][1]}")
+                for m, r in sorted(choice.items())
+            ),
+            sum(per[r][m] for m, r in choice.items()),
             chi2[best],
             best + 1,
             drift,
         )
     st.theta, st.theta_fixed, st.verify_moved = theta_v, True, moved
-    st.verified_at = {m: rounds[r][0] for m, r in choice.items()}
+    st.verified_at = {m: thetas[r] for m, r in choice.items()}
     st.verify_round, st.verify_chi2 = choice.get(min(choice, default=0.0), best) + 1, chi2
-    st.verify_stages = {m: r + 1 for m, r in choice.items()}
+    st.verify_stages = {m: r + 1 if r < n else 0 for m, r in choice.items()}
+    st.verify_stage_sets = {
+        m: {"runs": sets[r - n][1], "chi2": per[r][m]} for m, r in choice.items() if r >= n
+    }
     st.verify_stage_chi2 = [dict(c) for c in by_stage]
     st.verify_combine_drift = drift
     st.verify_backtracks = [b for b in backtracks if b <= len(rounds)]
@@ -255,17 +271,20 @@ def blend(a: Theta, b: Theta, step: float) -> Theta:
     )
 
 
-def stage_chi2(st: State) -> dict:
+def stage_chi2(st: State, moisture: float | None = None) -> dict:
     """Chi-square of the runs at ``st.theta`` against the experiment, per
     stage (moisture [%] -> its sum): the sum over the stage's points of
     ((model - experiment) / sigma)^2, the model the mean over the point's
     runs at ``st.theta`` (:meth:`State.seed_runs`; the surrogate's value where
     it has none, e.g. a failed run) and sigma the search's own
-    (:meth:`State.weights`)."""
+    (:meth:`State.weights`); plus, where the stage's bulk density is
+    calibrated, its prior's ``z^2`` (``Settings.bulk_prior_z``), as in the
+    search's objective, so that a bed far from its measured density pays for
+    it. With *moisture*, that stage only."""
     y, _, sig = st.weights()
     total = {}
     for key in sorted(st.active):
-        if key not in y:
+        if key not in y or moisture not in (None, key[0]):
             continue
         runs, drift = st.seed_runs(key)
         if runs and drift == 0.0:
@@ -276,7 +295,80 @@ def stage_chi2(st: State) -> dict:
         else:
             continue
         total[key[0]] = total.get(key[0], 0.0) + ((model - y[key]) / sig[key]) ** 2
+    for m in total:
+        if st.settings.bulk_calibrated(m) and m in st.theta.bulk:
+            total[m] += st.settings.bulk_prior_z(m, st.theta.bulk[m]) ** 2
     return total
+
+
+def run_sets(st: State, rounds: list) -> list[tuple[Theta, str, dict]]:
+    """Complete sets of the search's own runs of a moist stage at one bed,
+    other than the verification rounds' (*rounds*, their parameters): every
+    point with sand of the stage run at one CED and bulk density, each point
+    at one drive (e.g. the search's first round of that stage). Each is
+    ``(theta, runs, chi2)``: the parameters the runs were made at (the drive
+    theirs), the search phase that made them, and ``{moisture: chi-square}``
+    of the stage (:func:`stage_chi2`).
+
+    Such a set verifies its bed as a verification round does, so
+    :func:`combine` may take a stage's answer from it, under the same guard:
+    its drive and the reported one must agree at the stage's points. The
+    surrogate steers the search, but where the response jumps (a cohesive bed
+    that stalls the paddle at one drive and lets it cut a free channel at the
+    next) it predicts a new bed badly (``benchmarks/surrogate.md``), and an
+    early run set can fit far better than every later round. A set must beat
+    the rounds by a likelihood-ratio margin (:func:`set_margin`): among many
+    sets near the answer, the lowest chi-square is partly their noise."""
+    sets, out = st.settings, []
+    saved = st.theta
+    moist = sorted({k[0] for k in st.active})[1:]  # the lowest moisture sets the drive
+    for m in moist:
+        keys = [k for k in sorted(st.active) if k[0] == m and k[1] > 0]
+        beds: dict = {}
+        for r in st.records():
+            p = r.params
+            if not r.ok or r.replicate_of or p.dt_scale != 1.0 or p.start or p.mass <= 0:
+                continue
+            for key in r.tags & set(keys):
+                drives = beds.setdefault((p.ced, p.bulk_density), {}).setdefault(key[2], set())
+                drives.add((p.period, p.t_stall))
+        pts = sorted({k[2] for k in keys})
+        own = [[th.params(*k, sets.seed, sets.bulk_for(m)) for k in keys] for th in rounds]
+        for (ced, bulk), by_pt in sorted(beds.items()):
+            options = [sorted(by_pt.get(pt, ())) for pt in pts]
+            if not all(options) or math.prod(len(o) for o in options) > 8:
+                continue
+            for combo in itertools.product(*options):
+                theta = Theta(
+                    t_stall={pt: d[1] for pt, d in zip(pts, combo, strict=True)},
+                    period={pt: d[0] for pt, d in zip(pts, combo, strict=True)},
+                    ced={m: ced},
+                    bulk={m: bulk} if sets.bulk_calibrated(m) else {},
+                )
+                at = [theta.params(*k, sets.seed, sets.bulk_for(m)) for k in keys]
+                runs = [st.record_at(params) for params in at]
+                if at in own or any(r is None or not r.ok for r in runs):
+                    continue
+                st.theta = theta
+                chi2 = stage_chi2(st, m)
+                st.theta = saved
+                stages = [r.stage for r in runs]
+                label = (
+                    f"'{max(set(stages), key=stages.count)}' (CED {ced:g} J/m^3, {bulk:g} kg/m^3)"
+                )
+                out.append((theta, label, chi2))
+    st.theta = saved
+    return out
+
+
+def set_margin(settings: Settings, moisture: float) -> float:
+    """How much lower a run set's chi-square must be than a round's for
+    :func:`combine` to take it: the 95 % quantile of the chi-square of the
+    stage's own parameters (the CED, and the bulk density where it is
+    calibrated), the likelihood-ratio test of the set against the round."""
+    from scipy.stats import chi2
+
+    return float(chi2.ppf(0.95, 1 + int(settings.bulk_calibrated(moisture))))
 
 
 def combine(st: State, thetas: list, by_stage: list, best: int) -> tuple[dict, float]:
@@ -307,7 +399,8 @@ def combine(st: State, thetas: list, by_stage: list, best: int) -> tuple[dict, f
     }
     log.info(
         "verify: putting one round's drive in place of another's moves a moisture's predicted "
-        "rpm by at most %s (moisture, round-drive; rounds combine within %.1f rpm)",
+        "rpm by at most %s (moisture, round-drive, a run set counted as a round after the "
+        "verification rounds; rounds combine within %.1f rpm)",
         ", ".join(f"{m:g} % {a + 1}-{b + 1}: {g:.1f}" for (m, a, b), g in gap.items() if a != b),
         tol,
     )

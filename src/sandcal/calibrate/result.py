@@ -313,6 +313,12 @@ def _attrs(st: State, diff, recs, at_bound, chi, fits, wall_s, study) -> dict:
             [{f"{m:g}": float(c) for m, c in sorted(d.items())} for d in st.verify_stage_chi2]
         ),
         "verify_combine_drift_rpm": float(st.verify_combine_drift),
+        "verify_stage_sets": json.dumps(
+            {
+                f"{m:g}": {"runs": v["runs"], "chi2": float(v["chi2"])}
+                for m, v in st.verify_stage_sets.items()
+            }
+        ),
         "n_unverified": _unverified(st),
     }
 

@@ -163,7 +163,8 @@ def summary(ds: xr.Dataset) -> str:
         chi2 = json.loads(a.get("verify_chi2", "[]"))
         k = int(a.get("verify_round", 0))
         back = json.loads(a.get("verify_backtracks", "[]"))
-        if len(chi2) > 1 and 0 < k <= len(chi2):
+        sets = json.loads(a.get("verify_stage_sets", "{}"))
+        if (len(chi2) > 1 or sets) and 0 < k <= len(chi2):
             how = ""
             if back:
                 step = json.loads(a.get("settings", "{}")).get("backtrack_step", 0.5)
@@ -172,7 +173,7 @@ def summary(ds: xr.Dataset) -> str:
                     "worse one): " + ", ".join(f"round {b}" for b in back)
                 )
             stages = json.loads(a.get("verify_stage_rounds", "{}"))
-            if len(set(stages.values())) > 1:
+            if len(set(stages.values())) > 1 or sets:
                 lines.append(_combined(a, stages, chi2, how))
             else:
                 lines.append(
@@ -207,11 +208,16 @@ def _combined(a, stages: dict, chi2: list, how: str) -> str:
     """The summary's line for an answer that combines verification rounds per
     moisture (``calibration.combine``)."""
     per = json.loads(a.get("verify_stage_chi2", "[]"))
-    got = sum(per[r - 1][m] for m, r in stages.items())
+    sets = json.loads(a.get("verify_stage_sets", "{}"))
+    got = sum(sets[m]["chi2"] if m in sets else per[r - 1][m] for m, r in stages.items())
     return (
         "the answer combines the verification rounds per moisture, each stage's CED and "
-        "bulk density from the round whose runs fit it best ("
-        + ", ".join(f"{m} % from round {r}" for m, r in stages.items())
+        "bulk density from the round whose runs fit it best, or from a complete set of the "
+        "search's own runs of that stage that fits it clearly better ("
+        + ", ".join(
+            f"{m} % from the runs of {sets[m]['runs']}" if m in sets else f"{m} % from round {r}"
+            for m, r in stages.items()
+        )
         + f"; the drive from round {stages[min(stages, key=float)]}, the rounds' drives "
         f"agreeing within {float(a.get('verify_combine_drift_rpm', 0.0)):.1f} rpm): "
         f"chi-square {got:.1f} (each of the {len(chi2)} rounds alone: "
