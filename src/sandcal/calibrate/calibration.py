@@ -128,7 +128,8 @@ def verify(st: State, runner: Runner) -> None:
     these).
 
     The answer is the verified parameters whose runs fit the experiment best
-    (the lowest chi-square over the search's points, :func:`stage_chi2`, summed): the
+    (the lowest chi-square over the search's points with the bulk-density
+    priors, :func:`stage_chi2`, summed): the
     last round's when they fit no worse than an earlier round's, since a round
     whose response jumps (a stall, a cleared channel) can fit worse than the
     one before it. The parameters stay those the chosen runs were made at

@@ -178,7 +178,7 @@ def summary(ds: xr.Dataset) -> str:
             else:
                 lines.append(
                     f"the answer is verification round {k} of {len(chi2)}, whose runs fit best "
-                    "(chi-square of each round's runs: "
+                    "(chi-square of each round's runs, with the bulk-density priors: "
                     + ", ".join(f"{c:.1f}" for c in chi2)
                     + how
                     + ")"
