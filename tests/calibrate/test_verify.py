@@ -385,3 +385,28 @@ def test_a_moist_stage_takes_a_complete_run_set_of_the_search_that_fits_clearly_
                 ]
                 assert any(got == pytest.approx(w) for w in early)
     assert "from the runs of 'stage 3" in summary(ds)
+
+
+def test_a_verified_answers_reduced_chi2_is_that_of_its_table(targets):
+    """With a verification round the reduced chi-square per stage is the
+    table's (the runs at the answer against the experiment, each point's
+    error its lab error and the DEM noise over the number of its beds), not
+    the surrogate's view of it."""
+    import math
+
+    ds = calibrate(targets, SIM, settings=Settings(verify_rounds=1, max_runs=200))
+    chi = json.loads(ds.attrs["chi2_reduced"])
+    noise = ds.attrs["dem_noise_rpm"]
+    for m in (2.0, 4.0):
+        s = ds.sel(moisture=m, mass=ds.mass[ds.mass > 0])
+        z2 = []
+        for mass in s.mass.values:
+            for p in s.point.values:
+                at = s.sel(mass=mass, point=p)
+                if not np.isfinite(float(at.experiment_rpm)):
+                    continue
+                se = max(float(at.experiment_rpm_se), 1.0)  # Settings.min_target_se
+                err = math.hypot(se, noise / math.sqrt(float(at.model_beds)))
+                z2.append(((float(at.model_rpm) - float(at.experiment_rpm)) / err) ** 2)
+        # one parameter (the CED; the bulk density is fixed here)
+        assert chi[f"{m}"] == pytest.approx(sum(z2) / (len(z2) - 1), rel=1e-9)

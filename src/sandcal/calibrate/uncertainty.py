@@ -104,30 +104,33 @@ def parameter_errors(st: State):
     return theta, out, chi
 
 
+def _model_rpm(st, theta, k) -> float:
+    """The model's rpm at target *k* for :func:`chi2`."""
+    if st.theta_fixed:
+        runs, drift = st.seed_runs(k)
+        if runs and drift == 0.0:
+            return float(np.mean([r.result.rpm for r in runs]))
+    return st.S.rpm(
+        k[0],
+        k[1],
+        theta.ced.get(k[0], 0.0),
+        theta.period[k[2]],
+        theta.t_stall[k[2]],
+        k[2],
+        theta.bulk.get(k[0], st.settings.bulk_for(k[0])),
+    )
+
+
 def chi2(st, theta, keys, y, sig, n_par, extra=()):
-    """Reduced chi^2 of *keys* on the surrogate at *theta*; *extra* are further
-    standardized residuals (a prior) that count as data."""
+    """Reduced chi^2 of *keys* at *theta*; *extra* are further standardized
+    residuals (a prior) that count as data. The model is the surrogate, but
+    for a verified answer (``st.theta_fixed``) it is the table: the mean of a
+    point's runs at the parameters they were made at (the surrogate only
+    where a point has none), so the chi^2, and the errors it scales, are
+    those of the model at its answer, not of the surrogate's view of it."""
     if not keys:
         return 1.0
-    r = [
-        (
-            (
-                st.S.rpm(
-                    k[0],
-                    k[1],
-                    theta.ced.get(k[0], 0.0),
-                    theta.period[k[2]],
-                    theta.t_stall[k[2]],
-                    k[2],
-                    theta.bulk.get(k[0], st.settings.bulk_for(k[0])),
-                )
-                - y[k]
-            )
-            / sig[k]
-        )
-        ** 2
-        for k in keys
-    ]
+    r = [((_model_rpm(st, theta, k) - y[k]) / sig[k]) ** 2 for k in keys]
     r += [z * z for z in extra]
     dof = max(len(r) - n_par, 1)
     return float(sum(r) / dof)
