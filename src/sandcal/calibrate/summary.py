@@ -220,7 +220,8 @@ def _combined(a, stages: dict, chi2: list, how: str) -> str:
         )
         + f"; the drive from round {stages[min(stages, key=float)]}, the rounds' drives "
         f"agreeing within {float(a.get('verify_combine_drift_rpm', 0.0)):.1f} rpm): "
-        f"chi-square {got:.1f} (each of the {len(chi2)} rounds alone: "
+        f"chi-square {got:.1f} ("
+        + ("round 1 alone: " if len(chi2) == 1 else f"each of the {len(chi2)} rounds alone: ")
         + ", ".join(f"{c:.1f}" for c in chi2)
         + how
         + ")"
