@@ -1,23 +1,19 @@
 """The self-consistency benchmark's truth and its printed report (no LAMMPS)."""
 
-import importlib.util
-import sys
 from pathlib import Path
 
 import pytest
+
+from _bench import load_bench, unload
 
 ROOT = Path(__file__).resolve().parents[1]
 
 
 @pytest.fixture(scope="module")
 def bench():
-    path = ROOT / "benchmarks" / "bench_self_consistency.py"
-    spec = importlib.util.spec_from_file_location("bench_self_consistency", path)
-    mod = importlib.util.module_from_spec(spec)
-    sys.modules["bench_self_consistency"] = mod
-    spec.loader.exec_module(mod)
+    mod = load_bench("bench_self_consistency.py")
     yield mod
-    sys.modules.pop("bench_self_consistency", None)
+    unload(mod)
 
 
 def test_truth_is_the_measured_fast_drive_and_the_labdata_bulk_densities(bench):

@@ -1,14 +1,13 @@
 """benchmarks/bench_surrogate.py predicts each run only from the runs made
 before it (prequentially), and its figures are those of the predictions."""
 
-import importlib.util
 import math
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 
+from _bench import load_bench, unload
 from sandcal.calibrate import Settings
 from sandcal.calibrate.calibration import search
 from sandcal.standin import StandIn, make_targets
@@ -18,14 +17,9 @@ ROOT = Path(__file__).resolve().parents[1]
 
 @pytest.fixture(scope="module")
 def bench():
-    spec = importlib.util.spec_from_file_location(
-        "bench_surrogate", ROOT / "benchmarks" / "bench_surrogate.py"
-    )
-    mod = importlib.util.module_from_spec(spec)
-    sys.modules["bench_surrogate"] = mod
-    spec.loader.exec_module(mod)
+    mod = load_bench("bench_surrogate.py")
     yield mod
-    sys.modules.pop("bench_surrogate", None)
+    unload(mod)
 
 
 @pytest.fixture(scope="module")

@@ -1,11 +1,11 @@
 """benchmarks/bench_verify.py asks for the runs at exactly the final parameters
 that the search itself would ask for (so they share its run cache)."""
 
-import importlib.util
 from pathlib import Path
 
 import pytest
 
+from _bench import load_bench, unload
 from sandcal.calibrate import Settings
 from sandcal.calibrate.calibration import search
 from sandcal.calibrate.result import assemble
@@ -16,12 +16,9 @@ ROOT = Path(__file__).resolve().parents[1]
 
 @pytest.fixture(scope="module")
 def bench():
-    spec = importlib.util.spec_from_file_location(
-        "bench_verify", ROOT / "benchmarks" / "bench_verify.py"
-    )
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+    mod = load_bench("bench_verify.py")
+    yield mod
+    unload(mod)
 
 
 def test_requests_are_the_searchs_own_runs_at_the_final_parameters(bench):

@@ -2,23 +2,20 @@
 
 from __future__ import annotations
 
-import importlib.util
-import sys
 from pathlib import Path
 
 import pytest
+
+from _bench import load_bench, unload
 
 ROOT = Path(__file__).resolve().parents[1]
 
 
 @pytest.fixture(scope="module")
 def run():
-    spec = importlib.util.spec_from_file_location("bench_run", ROOT / "benchmarks" / "run.py")
-    mod = importlib.util.module_from_spec(spec)
-    sys.modules["bench_run"] = mod  # dataclasses look their module up
-    spec.loader.exec_module(mod)
+    mod = load_bench("run.py", "bench_run")
     yield mod
-    sys.modules.pop("bench_run", None)
+    unload(mod)
 
 
 INGEST_OUT = """\
