@@ -454,3 +454,34 @@ def test_dry_run_counts_the_verification_rounds_and_the_second_beds(tmp_path, ta
     beds = {r["params"].seed for r in extra if r["phase"].endswith("bed 3")}
     assert beds == {s.seed + 2}
     assert "verification rows are the most it runs" in plan_table(rows)
+
+
+def test_max_runs_zero_replays_the_cache_and_refuses_an_empty_one(standin_cli, capsys):
+    """``--max-runs 0`` allows no new simulation but takes every run the cache
+    holds: on the cache of a finished calibration it gives the same answer
+    with 0 new runs; on an empty cache it stops with a clear message."""
+    import xarray as xr
+
+    from sandcal.cli import main
+
+    processed, argv = standin_cli
+    argv = [*argv, "--no-figures", "--moistures", "0,2", "--verify-rounds", "1"]
+    assert main(argv) == 0
+    with xr.open_dataset(processed / "calibration.nc") as ds:
+        first = ds.load()
+    assert main([*argv, "--max-runs", "0"]) == 0
+    with xr.open_dataset(processed / "calibration.nc") as ds:
+        again = ds.load()
+    assert again.attrs["n_simulations_new"] == 0
+    assert again.attrs["n_simulations_cached"] == first.attrs["n_simulations_new"]
+    for name in ("period", "t_stall", "ced", "model_rpm"):
+        np.testing.assert_allclose(again[name].values, first[name].values, equal_nan=True)
+    capsys.readouterr()
+    empty = processed.parent / "empty"
+    empty.mkdir()
+    (empty / "trendlines.nc").write_bytes(b"")
+    argv_empty = [a if a != str(processed) else str(empty) for a in argv]
+    assert main([*argv_empty, "--max-runs", "0"]) == 1
+    err = capsys.readouterr().err
+    assert "--max-runs 0 allows no new run" in err and "Traceback" not in err
+    assert not (empty / "calibration.nc").exists()

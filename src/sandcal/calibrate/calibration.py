@@ -109,6 +109,15 @@ def search(
         if i == 0 and settings.replicates > 0:
             replicates(st)
     st.converge("final check")
+    if not any(r.ok for r in st.records()):
+        from ..errors import WorkError
+
+        raise WorkError(
+            f"no simulation to calibrate on: --max-runs {settings.max_runs} allows no new run "
+            "and the run cache holds none of those the search asks for"
+            if settings.max_runs <= 0
+            else "every simulation failed (see the log for their reasons)"
+        )
     st.refresh()
     verify(st, runner)
     log.info(
@@ -160,7 +169,7 @@ def verify(st: State, runner: Runner) -> None:
     chi2, by_stage, backtracks = [], [], []
     for k in range(st.settings.verify_rounds):
         reqs = st.unverified()
-        if not reqs or runner.budget_left() <= 0:
+        if not reqs or not runner.can_run([r[0] for r in reqs]):
             break
         log.info("verify: %d points at the final parameters", len(reqs))
         theta_v = st.theta

@@ -204,6 +204,14 @@ class Runner:
     def budget_left(self) -> int:
         return self.max_runs - self.n_new
 
+    def can_run(self, params_list) -> bool:
+        """Whether any of *params_list* can be had: the budget allows a new
+        run, or one of them is already done (this call or the cache)."""
+        if self.budget_left() > 0:
+            return True
+        keys = [self.key(p) for p in params_list]
+        return any(k in self.records or k in self.cache for k in keys)
+
     def run(self, requests: list[tuple[SimParams, set, str]], desc="simulations") -> list[Record]:
         """Run (or fetch from the cache) every request; return their records.
 

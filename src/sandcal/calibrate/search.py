@@ -525,7 +525,7 @@ class State:
                     merged[k][1].update(tags)
                 else:
                     merged[k] = (params, set(tags), f"{phase}:{stage}")
-            if not merged or self.runner.budget_left() <= 0:
+            if not merged or not self.runner.can_run([v[0] for v in merged.values()]):
                 return
             log.info("%s: %d simulations", phase, len(merged))
             self.run(list(merged.values()), desc=phase)
