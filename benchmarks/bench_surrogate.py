@@ -15,8 +15,11 @@ cache, with no new simulations:
    calibration's path its targets (moisture, mass, point). A run the cache
    lacks fails at once; the replay then goes on as far as the cache reaches.
 2. The runs on that path are put in the order they were made (the cache's
-   ``created`` time). For each batch made at the same time, the surrogate is
-   fitted to the runs made before it and predicts the batch's rpm.
+   ``created`` time). For each batch made at the same time (finished within
+   ``GAP_S`` of each other), the surrogate is fitted to the runs made before
+   it and predicts the batch's rpm. The search asks for a whole round at
+   once, so a run late in a round is predicted here from more runs than the
+   search had: a little kinder to the surrogate than the search's view.
 3. It prints the RMS, the median and the largest of prediction - run, over
    the runs with sand, per moisture, and apart for the runs whose bed (CED and
    bulk density at that moisture) no earlier run had: those are the moves the
