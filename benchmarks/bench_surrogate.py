@@ -9,11 +9,11 @@ the error of a prediction for a run that was not yet made. This benchmark
 measures it *prequentially* (Dawid 1984) on a finished calibration's run
 cache, with no new simulations:
 
-1. It replays ``sandcal calibrate`` with the demo's arguments on a copy of
-   ``PROCESSED/cache/runs`` (the `fast` noise floor set to ``--floor``) with a
-   simulator that runs nothing, which gives every cached run on the
+1. It replays ``sandcal calibrate`` with the demo's arguments on
+   ``PROCESSED/cache/runs`` (the `fast` noise floor set to ``--floor``) with
+   no new run allowed (``--max-runs 0``), which gives every cached run on the
    calibration's path its targets (moisture, mass, point). A run the cache
-   lacks fails at once; the replay then goes on as far as the cache reaches.
+   lacks is skipped; the replay goes on as far as the cache reaches.
 2. The runs on that path are put in the order they were made (the cache's
    ``created`` time). For each batch made at the same time (finished within
    ``GAP_S`` of each other), the surrogate is fitted to the runs made before
@@ -47,50 +47,31 @@ from sandcal.calibrate.calibration import search
 from sandcal.calibrate.search import friction
 from sandcal.calibrate.surrogate import RHO_REF, Surrogate
 from sandcal.pipeline import _calibration_inputs
-from sandcal.seam import SimResult
 
 GAP_S = 5.0  # runs made within this many seconds of each other form one batch
-
-
-class Offline:
-    """The DEM simulator's identity (so the cache keys match) that runs nothing."""
-
-    def __init__(self, sim):
-        self.sim = sim
-        self.t_stall_guess = getattr(sim, "t_stall_guess", None)
-
-    def identity(self):
-        return self.sim.identity()
-
-    def estimate_cost(self, params):
-        return self.sim.estimate_cost(params)
-
-    def __call__(self, params):
-        return SimResult("failed", reason="not in the cache (bench_surrogate runs nothing)")
 
 
 def tagged_runs(processed: Path, floor: float):
     """The cached runs on the replayed calibration's path, with their targets
     and creation times, and the calibration's problem."""
     cal_settings.BED_SCATTER_RPM["fast"] = floor
-    work = Path(tempfile.mkdtemp(prefix="bench_surrogate_"))
-    shutil.copytree(processed / "cache" / "runs", work / "cache" / "runs")
-    for name in ("trendlines.nc",):
-        shutil.copy(processed / name, work / name)
+    work = Path(tempfile.mkdtemp(prefix="bench_surrogate_"))  # the simulator's folders
+    shutil.copy(processed / "trendlines.nc", work / "trendlines.nc")
     sim, _, targets, settings = _calibration_inputs(
         work,
         "dem",
         points=(300.0, 400.0, 500.0),
         moistures=None,
         preset="fast",
+        max_runs=0,  # no new run: the cache only (nothing is written to it)
         verify_rounds=3,
         verify_seeds=2,
     )
     st, _ = search(
         targets,
-        Offline(sim),
+        sim,
         points=(300.0, 400.0, 500.0),
-        cache=work / "cache" / "runs",
+        cache=processed / "cache" / "runs",
         settings=settings,
     )
     created = {}

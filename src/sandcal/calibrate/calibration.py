@@ -182,10 +182,8 @@ def verify(st: State, runner: Runner) -> None:
         st.refresh()
         moved = _moved(st, theta_v)
         rounds.append((theta_v, moved, st.S, st.sigma))
-        optimum, st.theta = st.theta, theta_v
-        by_stage.append(stage_chi2(st))
+        by_stage.append(_chi2_at(st, theta_v))
         chi2.append(sum(by_stage[-1].values()))
-        st.theta = optimum
         best = chi2.index(min(chi2))
         backtrack = best != len(chi2) - 1 and st.settings.backtrack_step > 0
         if moved <= st.settings.tol_sigma * st.sigma and not backtrack:
@@ -218,17 +216,17 @@ def verify(st: State, runner: Runner) -> None:
             chi2[-1],
             len(rounds),
         )
-    thetas = [r[0] for r in rounds]
-    sets = run_sets(st, thetas) if st.settings.combine_tol > 0 else []
-    # a run set competes with the rounds by its chi-square plus the margin
-    margin = [{m: c + set_margin(st.settings, m) for m, c in x[2].items()} for x in sets]
-    choice, drift = combine(st, thetas + [x[0] for x in sets], by_stage + margin, best)
     n = len(rounds)
+    sets = run_sets(st, [r[0] for r in rounds]) if st.settings.combine_tol > 0 else []
+    # the candidates: the rounds, then the run sets (index n on), each set
+    # competing by its chi-square plus the margin
+    thetas = [r[0] for r in rounds] + [x[0] for x in sets]
+    per = by_stage + [x[2] for x in sets]
+    margin = [{m: c + set_margin(st.settings, m) for m, c in x[2].items()} for x in sets]
+    choice, drift = combine(st, thetas, by_stage + margin, best)
     theta_v, moved, st.S, st.sigma = rounds[
         max((r for r in choice.values() if r < n), default=best)
     ]
-    thetas += [x[0] for x in sets]
-    per = by_stage + [x[2] for x in sets]
     if set(choice.values()) != {best}:
         theta_v = combined(thetas, choice)
         log.info(
@@ -330,7 +328,6 @@ def run_sets(st: State, rounds: list) -> list[tuple[Theta, str, dict]]:
     the rounds by a likelihood-ratio margin (:func:`set_margin`): among many
     sets near the answer, the lowest chi-square is partly their noise."""
     sets, out = st.settings, []
-    saved = st.theta
     moist = sorted({k[0] for k in st.active})[1:]  # the lowest moisture sets the drive
     for m in moist:
         keys = [k for k in sorted(st.active) if k[0] == m and k[1] > 0]
@@ -359,16 +356,23 @@ def run_sets(st: State, rounds: list) -> list[tuple[Theta, str, dict]]:
                 runs = [st.record_at(params) for params in at]
                 if at in own or any(r is None or not r.ok for r in runs):
                     continue
-                st.theta = theta
-                chi2 = stage_chi2(st, m)
-                st.theta = saved
                 stages = [r.stage for r in runs]
                 label = (
                     f"'{max(set(stages), key=stages.count)}' (CED {ced:g} J/m^3, {bulk:g} kg/m^3)"
                 )
-                out.append((theta, label, chi2))
-    st.theta = saved
+                out.append((theta, label, _chi2_at(st, theta, m)))
     return out
+
+
+def _chi2_at(st: State, theta: Theta, moisture: float | None = None) -> dict:
+    """:func:`stage_chi2` (of the stage at *moisture*, when given) with
+    ``st.theta`` set to *theta* for the call (the runs and weights are looked
+    up at it), then restored."""
+    saved, st.theta = st.theta, theta
+    try:
+        return stage_chi2(st, moisture)
+    finally:
+        st.theta = saved
 
 
 def set_margin(settings: Settings, moisture: float) -> float:
