@@ -19,7 +19,16 @@ neighbour-list builds). The variants, joined with ``+``:
   before;
 - ``dt2``: twice the run's time step (half the steps, so the same simulated
   time);
-- ``skin=F``: the neighbour skin as a fraction of the sand radius.
+- ``skin=F``: the neighbour skin as a fraction of the sand radius;
+- ``sorted``: the atoms sorted by position once, before the timed run
+  (``deck.sort_once_block``, the lines the fill deck now ends with). Beds
+  filled before that was added (model-code hash ``c79e2bc213fed256`` and
+  older) hold their spheres in the random order of ``create_atoms random``,
+  and with stable contacts LAMMPS never sorts them, so the pair loop reads
+  its neighbours from scattered addresses.
+
+``--state FILE`` starts every variant from another restart file, for example
+a settled ``bed.restart`` (the paddle then starts from rest).
 
 The script prints LAMMPS' loop time, the Pair / Neigh / Modify shares and the
 neighbour-list builds, and the wall time per simulated second against the
@@ -40,11 +49,18 @@ from bench_deck import timing  # the same parser of LAMMPS' timing breakdown
 from sandcal.dem import config as cf
 from sandcal.dem import deck, engine
 
+SORT_ONCE = deck.sort_once_block(True) + "\n"  # the fill's sort, here on a bed in flow
 
-def prepare(run: Path, folder: Path, variant: str, steps: int, radius: float) -> None:
+
+def prepare(
+    run: Path, folder: Path, variant: str, steps: int, radius: float, state: Path | None = None
+) -> None:
     parts = variant.split("+")
     skin = next((float(p.split("=")[1]) for p in parts if p.startswith("skin=")), None)
     folder.mkdir(parents=True)
+    for f in run.iterdir():  # the run's other inputs (impeller.rigid, precision.in, ...)
+        if f.suffix in (".in", ".rigid", ".table") and f.is_file():
+            shutil.copy2(f, folder / f.name)
     neighbor = "bin" if "bin" in parts else "multi"
     (folder / "contact.in").write_text(deck.contact_deck(radius, "table" in parts, neighbor))
     (folder / "cohesion.table").write_text(deck.cohesion_table(1.0, radius, radius))
@@ -53,7 +69,7 @@ def prepare(run: Path, folder: Path, variant: str, steps: int, radius: float) ->
     text = (run / "run.in").read_text()
     dt = float(re.search(r"^variable\s+dt\s+equal\s+(\S+)", text, re.M).group(1))
     sub = {
-        "bed_file": f"variable        bed_file     string {run / 'end.restart'}",
+        "bed_file": f"variable        bed_file     string {state or run / 'end.restart'}",
         "n_max": f"variable        n_max     equal {steps // 2 if 'dt2' in parts else steps}",
     }
     if "dt2" in parts:
@@ -65,6 +81,14 @@ def prepare(run: Path, folder: Path, variant: str, steps: int, radius: float) ->
     text = re.sub(r"^write_dump.*$", "", text, flags=re.M)
     atoms = deck.atoms_block("stable" in parts)
     text = re.sub(r"^atom_modify.*$(\nnewton\s+off)?", lambda _: atoms, text, count=1, flags=re.M)
+    if "sorted" in parts:
+        text = re.sub(
+            r"^(include\s+\$\{contact_file\}.*)$",
+            lambda m: m.group(1) + "\n" + SORT_ONCE,
+            text,
+            count=1,
+            flags=re.M,
+        )
     (folder / "run.in").write_text(text)
 
 
@@ -77,6 +101,9 @@ def main() -> int:
         default="bin+table,multi+table,multi+table+stable,bin,multi,multi+stable,multi+stable+dt2",
     )
     ap.add_argument("--preset", default="r3mm", help="the run's preset (for the sand radius)")
+    ap.add_argument(
+        "--state", type=Path, help="restart file to start from (default RUN/end.restart)"
+    )
     args = ap.parse_args()
     run = args.run.resolve()
     radius = cf.resolve(args.preset)["sand"]["radius"]
@@ -84,7 +111,7 @@ def main() -> int:
     rows = {}
     for v in args.variants.split(","):
         folder = work / v.replace("+", "_").replace("=", "")
-        prepare(run, folder, v, args.steps, radius)
+        prepare(run, folder, v, args.steps, radius, args.state and args.state.resolve())
         done = engine.run_lammps("run.in", folder, timeout_s=7200)
         if done.returncode != 0:
             raise SystemExit(f"{v}: LAMMPS failed in {folder}:\n" + "\n".join(done.tail))
