@@ -109,8 +109,8 @@ def main() -> int:
     radius = cf.resolve(args.preset)["sand"]["radius"]
     work = Path(tempfile.mkdtemp(prefix="bench_deck_state_"))
     rows = {}
-    for v in args.variants.split(","):
-        folder = work / v.replace("+", "_").replace("=", "")
+    for i, v in enumerate(args.variants.split(",")):  # a variant may repeat (noise)
+        folder = work / f"{i}_{v.replace('+', '_').replace('=', '')}"
         prepare(run, folder, v, args.steps, radius, args.state and args.state.resolve())
         done = engine.run_lammps("run.in", folder, timeout_s=7200)
         if done.returncode != 0:
@@ -118,7 +118,7 @@ def main() -> int:
         t = timing((folder / "log.lammps").read_text())
         dt_factor = 2.0 if "dt2" in v.split("+") else 1.0
         t["per_step_equiv"] = t["loop_s"] / (t["steps"] * dt_factor)
-        rows[v] = t
+        rows[v if v not in rows else f"{v} ({i + 1})"] = t
         print(f"{v:18s} loop {t['loop_s']:7.1f} s for {t['steps']} steps", flush=True)
     base = next(iter(rows.values()))["per_step_equiv"]
     atoms = next(iter(rows.values()))["atoms"]

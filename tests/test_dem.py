@@ -435,3 +435,24 @@ def test_a_new_bed_is_stored_in_spatial_order(tmp_path, beds):
     shuffled = near(np.random.default_rng(0).permutation(xyz))
     assert shuffled == pytest.approx(2 * w / n, rel=0.3)
     assert near(xyz) > 4 * shuffled
+
+
+def test_sorting_a_bed_the_fill_has_sorted_changes_nothing(tmp_path, beds, monkeypatch):
+    """``benchmarks/bench_sorted_bed.py`` settles a saved bed on, as saved and
+    sorted once more. A bed of today's fill is already in the sort's order, so
+    the sort moves no sphere, hands over no contact, and the two end states
+    agree to the last printed digit."""
+    from _bench import ROOT, load_bench, unload
+
+    monkeypatch.syspath_prepend(str(ROOT / "benchmarks"))
+    mod = load_bench("bench_sorted_bed.py")
+    try:
+        sim = smoke(tmp_path, beds)
+        path, _ = sim.ensure_bed(SimParams(10.0, 0.0, 0.2, 3.0, seed=5))
+        a = mod.variant(path.parent, tmp_path / "a", False, 0.02)
+        b = mod.variant(path.parent, tmp_path / "b", True, 0.02)
+    finally:
+        unload(mod)
+    assert a["steps"] == b["steps"] > 10
+    assert a["vrms"] > 0
+    assert (a["vrms"], a["z_mean"], a["z_max"]) == (b["vrms"], b["z_mean"], b["z_max"])

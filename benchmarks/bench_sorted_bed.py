@@ -1,0 +1,117 @@
+"""A settled bed run as it was saved and sorted by position once: speed and disturbance.
+
+    .venv/bin/python benchmarks/bench_sorted_bed.py BEDDIR [--time 0.05]
+
+BEDDIR is a bed folder of the run cache (``bed.restart``, ``fill.in``,
+``contact.in``), for example ``processed/cache/dem/beds/<key>/``. The script
+goes on settling that bed for ``--time`` seconds twice, on one MPI rank:
+
+- ``as saved``: in the order of the restart file;
+- ``sorted``: after ``deck.sort_once_block`` (the lines the fill deck ends
+  with since model-code hash ``0cc3b44938139e9b``).
+
+It prints the loop time of each, the speed-up, and the rms speed, mean and
+largest sphere height at the end of each. A bed filled before the sort was
+added (hash ``c79e2bc213fed256`` and older) is stored in the random order of
+``create_atoms random``: on it the speed-up is that of the sort, and the
+difference of the two end states is the disturbance the sort causes (it
+hands over, once, the history of every contact whose owner it changes,
+``deck.atoms_block``). On a bed filled since, both runs are sorted and should
+agree. Run it on an otherwise idle machine (or pause other runs); the numbers
+of ``docs/model.md`` ("A lighter bed and the deck's tuning") come from it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import re
+import shutil
+import tempfile
+from pathlib import Path
+
+from bench_deck import timing  # the same parser of LAMMPS' timing breakdown
+
+from sandcal.dem import deck, engine
+
+DECK = """units           si
+atom_style      sphere
+atom_modify     map array sort 0 0.0
+newton          off
+boundary        f f fm
+read_restart    {bed}
+group           impeller type 2
+group           sand type 1
+include         contact.in
+fix             integrate sand nve/sphere
+timestep        ${{dt}}
+compute         ke_sand sand ke
+variable        vrms equal sqrt(2.0*c_ke_sand/(mass(sand)+1.0e-30))
+compute         zs sand reduce ave z
+compute         zmax sand reduce max z
+thermo_style    custom step time v_vrms c_zs c_zmax
+thermo          {every}
+{sort}
+run             {steps}
+"""
+
+
+def variant(bed: Path, folder: Path, sort: bool, t: float) -> dict:
+    folder.mkdir(parents=True)
+    fill = (bed / "fill.in").read_text()
+    dt = float(re.search(r"^variable\s+dt\s+equal\s+(\S+)", fill, re.M).group(1))
+    steps = max(10, round(t / dt))
+    header = "\n".join(line for line in fill.splitlines() if line.startswith("variable"))
+    shutil.copy2(bed / "contact.in", folder / "contact.in")
+    (folder / "in.lmp").write_text(
+        header
+        + "\n"
+        + DECK.format(
+            bed=bed / "bed.restart",
+            every=max(1, steps // 10),
+            steps=steps,
+            sort=deck.sort_once_block(True) if sort else "",
+        )
+    )
+    done = engine.run_lammps("in.lmp", folder, timeout_s=7200)
+    log = (folder / "log.lammps").read_text()
+    if done.returncode != 0:
+        raise SystemExit(f"LAMMPS failed in {folder}:\n" + "\n".join(done.tail))
+    last = re.findall(r"^\s*(\d+)\s+(\S+)\s+(\S+)\s+(\S+)\s+(\S+)\s*$", log, re.M)[-1]
+    t_ = timing(log)
+    return {
+        "loop_s": t_["loop_s"],
+        "atoms": t_["atoms"],
+        "steps": steps,
+        "vrms": float(last[2]),
+        "z_mean": float(last[3]),
+        "z_max": float(last[4]),
+    }
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("bed", type=Path)
+    ap.add_argument("--time", type=float, default=0.05, help="simulated seconds [s]")
+    args = ap.parse_args()
+    bed = args.bed.resolve()
+    work = Path(tempfile.mkdtemp(prefix="bench_sorted_bed_"))
+    rows = {
+        name: variant(bed, work / name, name == "sorted", args.time)
+        for name in ("as saved", "sorted")
+    }
+    a, b = rows["as saved"], rows["sorted"]
+    print(f"{bed.name}: {a['atoms']} atoms, {a['steps']} steps ({args.time:g} s), 1 MPI rank")
+    print("variant    loop [s]  vrms [m/s]  mean z [m]   max z [m]")
+    for name, r in rows.items():
+        print(f"{name:9s} {r['loop_s']:9.1f}  {r['vrms']:.4g}  {r['z_mean']:.7f}  {r['z_max']:.6f}")
+    print(
+        f"speed-up {a['loop_s'] / b['loop_s']:.2f}; sorted - as saved: mean z "
+        f"{(b['z_mean'] - a['z_mean']) * 1e6:+.2f} um, max z {(b['z_max'] - a['z_max']) * 1e6:+.1f} um, "
+        f"vrms {100 * (b['vrms'] / a['vrms'] - 1):+.2f} %"
+    )
+    shutil.rmtree(work, ignore_errors=True)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
