@@ -104,10 +104,10 @@ def main() -> int:
     print("variant    loop [s]  vrms [m/s]  mean z [m]   max z [m]")
     for name, r in rows.items():
         print(f"{name:9s} {r['loop_s']:9.1f}  {r['vrms']:.4g}  {r['z_mean']:.7f}  {r['z_max']:.6f}")
+    dz, dmax = (b["z_mean"] - a["z_mean"]) * 1e6, (b["z_max"] - a["z_max"]) * 1e6
     print(
-        f"speed-up {a['loop_s'] / b['loop_s']:.2f}; sorted - as saved: mean z "
-        f"{(b['z_mean'] - a['z_mean']) * 1e6:+.2f} um, max z {(b['z_max'] - a['z_max']) * 1e6:+.1f} um, "
-        f"vrms {100 * (b['vrms'] / a['vrms'] - 1):+.2f} %"
+        f"speed-up {a['loop_s'] / b['loop_s']:.2f}; sorted - as saved: mean z {dz:+.2f} um, "
+        f"max z {dmax:+.1f} um, vrms {100 * (b['vrms'] / a['vrms'] - 1):+.2f} %"
     )
     shutil.rmtree(work, ignore_errors=True)
     return 0
