@@ -21,11 +21,10 @@ neighbour-list builds). The variants, joined with ``+``:
   time);
 - ``skin=F``: the neighbour skin as a fraction of the sand radius;
 - ``sorted``: the atoms sorted by position once, before the timed run
-  (``deck.sort_once_block``, the lines the fill deck now ends with). Beds
-  filled before that was added (model-code hash ``c79e2bc213fed256`` and
-  older) hold their spheres in the random order of ``create_atoms random``,
-  and with stable contacts LAMMPS never sorts them, so the pair loop reads
-  its neighbours from scattered addresses.
+  (``SORT_ONCE``). The fill makes its spheres with ``create_atoms random``,
+  and with stable contacts LAMMPS never sorts them, so a bed holds them in
+  random order and the pair loop reads its neighbours from scattered
+  addresses (``benchmarks/sorted_bed.md``).
 
 ``--state FILE`` starts every variant from another restart file, for example
 a settled ``bed.restart`` (the paddle then starts from rest).
@@ -49,7 +48,16 @@ from bench_deck import timing  # the same parser of LAMMPS' timing breakdown
 from sandcal.dem import config as cf
 from sandcal.dem import deck, engine
 
-SORT_ONCE = deck.sort_once_block(True) + "\n"  # the fill's sort, here on a bed in flow
+# Sort the atoms by position once, then never again (stable contacts). A sort
+# changes which sphere of a touching pair has the lower index, so it hands the
+# history of those contacts over once (the rolling spring reversed,
+# ``deck.atoms_block``): for timing, and for benchmarks/bench_sorted_bed.py.
+SORT_ONCE = (
+    "# sort the atoms by position once (benchmarks/sorted_bed.md)\n"
+    "atom_modify     sort 1 0.0\n"
+    "run             0 post no\n"
+    "atom_modify     sort 0 0.0\n"
+)
 
 
 def prepare(

@@ -7,18 +7,15 @@ BEDDIR is a bed folder of the run cache (``bed.restart``, ``fill.in``,
 goes on settling that bed for ``--time`` seconds twice, on one MPI rank:
 
 - ``as saved``: in the order of the restart file;
-- ``sorted``: after ``deck.sort_once_block`` (the lines the fill deck ends
-  with since model-code hash ``0cc3b44938139e9b``).
+- ``sorted``: after ``bench_deck_state.SORT_ONCE`` (sorted by position once).
 
 It prints the loop time of each, the speed-up, and the rms speed, mean and
-largest sphere height at the end of each. A bed filled before the sort was
-added (hash ``c79e2bc213fed256`` and older) is stored in the random order of
-``create_atoms random``: on it the speed-up is that of the sort, and the
-difference of the two end states is the disturbance the sort causes (it
-hands over, once, the history of every contact whose owner it changes,
-``deck.atoms_block``). On a bed filled since, both runs are sorted and should
-agree. Run it on an otherwise idle machine (or pause other runs); the numbers
-of ``docs/model.md`` ("A lighter bed and the deck's tuning") come from it.
+largest sphere height at the end of each. A bed of the fill is stored in the
+random order of ``create_atoms random``: the speed-up is that of the sort,
+and the difference of the two end states is the disturbance the sort causes
+(it hands over, once, the history of every contact whose owner it changes,
+``deck.atoms_block``). Run it on an otherwise idle machine (or pause other
+runs); the numbers of ``benchmarks/sorted_bed.md`` come from it.
 """
 
 from __future__ import annotations
@@ -30,8 +27,9 @@ import tempfile
 from pathlib import Path
 
 from bench_deck import timing  # the same parser of LAMMPS' timing breakdown
+from bench_deck_state import SORT_ONCE
 
-from sandcal.dem import deck, engine
+from sandcal.dem import engine
 
 DECK = """units           si
 atom_style      sphere
@@ -69,7 +67,7 @@ def variant(bed: Path, folder: Path, sort: bool, t: float) -> dict:
             bed=bed / "bed.restart",
             every=max(1, steps // 10),
             steps=steps,
-            sort=deck.sort_once_block(True) if sort else "",
+            sort=SORT_ONCE if sort else "",
         )
     )
     done = engine.run_lammps("in.lmp", folder, timeout_s=7200)

@@ -402,46 +402,13 @@ def test_spheres_a_dense_insertion_cloud_cannot_take_go_into_a_second_one(tmp_pa
     assert f"Created {n - first} atoms" in log
 
 
-def test_a_new_bed_is_stored_in_spatial_order(tmp_path, beds):
-    """The fill sorts the settled bed by position once before saving it
-    (``deck.sort_once_block``): spheres that touch then lie close together in
-    memory. In random order (``create_atoms random`` alone) a sphere's
-    partner lies within W places of it with probability about 2W/N."""
-    from scipy.spatial import cKDTree
-
-    sim = smoke(tmp_path, beds)
-    path, _ = sim.ensure_bed(SimParams(10.0, 0.0, 0.2, 3.0, seed=5))
-    fill = (path.parent / "fill.in").read_text()
-    assert fill.index("label           settled") < fill.index("atom_modify     sort 1 0.0")
-    assert fill.index("atom_modify     sort 0 0.0") < fill.index("write_restart")
-    folder = tmp_path / "order"
-    folder.mkdir()
-    (folder / "order.in").write_text(
-        "units si\natom_style sphere\natom_modify map array sort 0 0.0\nnewton off\n"
-        f"boundary f f fm\nread_restart {path}\npair_style zero 0.05\npair_coeff * *\n"
-        "write_dump all custom order.txt id type x y z\n"
-    )
-    done = engine.run_lammps("order.in", folder, timeout_s=120)
-    assert done.returncode == 0, done.tail
-    a = np.loadtxt(folder / "order.txt", skiprows=9)  # rows in memory order (one rank)
-    xyz = a[a[:, 1] == 1][:, 2:5]
-    n, w = len(xyz), 20
-
-    def near(points):  # the fraction of touching pairs at most w places apart
-        pairs = cKDTree(points).query_pairs(2.2 * sim.cfg["sand"]["radius"], output_type="ndarray")
-        assert len(pairs) > n  # a packed bed: more contacts than spheres
-        return np.mean(np.abs(pairs[:, 0] - pairs[:, 1]) <= w)
-
-    shuffled = near(np.random.default_rng(0).permutation(xyz))
-    assert shuffled == pytest.approx(2 * w / n, rel=0.3)
-    assert near(xyz) > 4 * shuffled
-
-
-def test_sorting_a_bed_the_fill_has_sorted_changes_nothing(tmp_path, beds, monkeypatch):
-    """``benchmarks/bench_sorted_bed.py`` settles a saved bed on, as saved and
-    sorted once more. A bed of today's fill is already in the sort's order, so
-    the sort moves no sphere, hands over no contact, and the two end states
-    agree to the last printed digit."""
+def test_sorting_a_settled_bed_once_barely_disturbs_it(tmp_path, beds, monkeypatch):
+    """``benchmarks/bench_sorted_bed.py`` settles a saved bed on for a while,
+    as saved and sorted by position once. The sort hands some contacts over
+    (their rolling springs reversed, ``deck.atoms_block``), which must leave a
+    settled bed where it is: the mean sphere height agrees within 1 % of a
+    sphere radius, while the sort really reordered the spheres (the two runs
+    are not the same to the bit)."""
     from _bench import ROOT, load_bench, unload
 
     monkeypatch.syspath_prepend(str(ROOT / "benchmarks"))
@@ -454,5 +421,8 @@ def test_sorting_a_bed_the_fill_has_sorted_changes_nothing(tmp_path, beds, monke
     finally:
         unload(mod)
     assert a["steps"] == b["steps"] > 10
-    assert a["vrms"] > 0
-    assert (a["vrms"], a["z_mean"], a["z_max"]) == (b["vrms"], b["z_mean"], b["z_max"])
+    r = sim.cfg["sand"]["radius"]
+    assert 0 < a["z_mean"] < 10 * r
+    assert abs(b["z_mean"] - a["z_mean"]) < 0.01 * r
+    assert abs(b["z_max"] - a["z_max"]) < 0.05 * r
+    assert (a["vrms"], a["z_mean"], a["z_max"]) != (b["vrms"], b["z_mean"], b["z_max"])

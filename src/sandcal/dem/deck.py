@@ -216,33 +216,6 @@ def atoms_block(stable_contacts: bool) -> str:
     return "atom_modify     map array sort 0 0.0   # a contact keeps its owner\nnewton          off"
 
 
-def sort_once_block(stable_contacts: bool) -> str:
-    """Lines of the fill deck that sort the settled bed by position, once.
-
-    ``create_atoms random`` stores the spheres in random order in memory, and
-    with stable contacts LAMMPS never sorts them, so the pair loop of every
-    run on the bed would read its neighbours from scattered addresses: an
-    ``r3mm`` bed of 48,000 spheres ran 2.0-2.5 times slower than the same bed
-    sorted (``benchmarks/bench_deck_state.py``, variant ``sorted``;
-    ``docs/model.md``, "A lighter bed and the deck's tuning"). The fill sorts
-    the bed once, after it has settled and before it is saved; the order then
-    stays fixed for the runs, so no contact changes owner there. The sort
-    itself hands the history of the contacts whose owner it changes over once
-    (the rolling spring reversed, ``atoms_block``): in a settled bed that is
-    a small disturbance, measured on that ``r3mm`` bed as a change of the mean
-    sphere height of 0.7 um and of the rms speed 0.05 s later of 0.1 %.
-    Decks without stable contacts sort every 1000 steps anyway.
-    """
-    if not stable_contacts:
-        return ""
-    return (
-        "# sort the settled bed by position once (docs/model.md, the deck's tuning)\n"
-        "atom_modify     sort 1 0.0\n"
-        "run             0 post no\n"
-        "atom_modify     sort 0 0.0"
-    )
-
-
 def neighbor_block(style: str) -> str:
     """``neighbor`` and ``neigh_modify`` lines.
 
