@@ -71,10 +71,12 @@ def variant(bed: Path, folder: Path, sort: bool, t: float) -> dict:
         )
     )
     done = engine.run_lammps("in.lmp", folder, timeout_s=7200)
-    log = (folder / "log.lammps").read_text()
-    if done.returncode != 0:
+    if done.returncode != 0:  # before reading the log: a failed start may leave none
         raise SystemExit(f"LAMMPS failed in {folder}:\n" + "\n".join(done.tail))
-    last = re.findall(r"^\s*(\d+)\s+(\S+)\s+(\S+)\s+(\S+)\s+(\S+)\s*$", log, re.M)[-1]
+    log = (folder / "log.lammps").read_text()
+    # the last row of the timed run's thermo table (the last block, before "Loop time")
+    block = log[log.rindex("v_vrms") : log.rindex("Loop time")].splitlines()[1:]
+    last = block[-1].split()
     t_ = timing(log)
     return {
         "loop_s": t_["loop_s"],
