@@ -124,6 +124,9 @@ class Beds:
                 "fill.in",
                 header=deck.header(values),
                 atoms=deck.atoms_block(bool(self.cfg["numerics"]["stable_contacts"])),
+                sort_once=deck.sort_once_block(
+                    bool(self.cfg["numerics"]["stable_contacts"]) and bool(f["sort_bed"])
+                ),
             ),
         )
         n_atoms = n_sand + len(self.spheres)

@@ -216,6 +216,40 @@ def atoms_block(stable_contacts: bool) -> str:
     return "atom_modify     map array sort 0 0.0   # a contact keeps its owner\nnewton          off"
 
 
+def sort_once_block(sort: bool) -> str:
+    """Lines of the fill deck that sort the settled bed by position, once
+    (``fill.sort_bed``; only with stable contacts, whose decks never sort).
+
+    ``create_atoms random`` stores the spheres in random order in memory, so
+    the pair loop of every run on an unsorted bed reads each sphere's
+    neighbours from scattered addresses: runs on a 48,000-sphere ``r3mm`` bed
+    were 2.1-2.5 times faster once the bed was sorted, while the 2,600
+    spheres of a ``fast`` bed fit in a core's cache and gain nothing
+    (``benchmarks/sorted_bed.md``). The fill sorts the bed after it has
+    settled and before it is saved; the order then stays fixed in every run,
+    so no contact changes owner there. The sort itself hands the history of
+    the contacts whose owner it changes over once (the rolling spring
+    reversed, :func:`atoms_block`), a small disturbance of a settled bed:
+    0.7 um of mean sphere height and 0.14 % of rms speed 0.05 s later.
+
+    It also mixes the impeller's spheres, created first, among the sand's, so
+    a sand sphere may own pairs with impeller spheres; ``multi`` lists then put
+    such a sphere's sand partners before its impeller partners and ``bin``
+    lists do not, and the forces on it are summed in another order: a run on a
+    sorted bed is the same with either list style only to round-off, not to
+    the bit (tests/test_dem.py). Decks without stable contacts sort every
+    1000 steps anyway.
+    """
+    if not sort:
+        return ""
+    return (
+        "# sort the settled bed by position once (fill.sort_bed, docs/model.md)\n"
+        "atom_modify     sort 1 0.0\n"
+        "run             0 post no\n"
+        "atom_modify     sort 0 0.0"
+    )
+
+
 def neighbor_block(style: str) -> str:
     """``neighbor`` and ``neigh_modify`` lines.
 
