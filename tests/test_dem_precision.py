@@ -199,6 +199,13 @@ def test_held_impeller_does_not_tilt_in_a_long_run(tmp_path, beds):
     vals = [float(v) for v in row]
     assert vals[2:4] == pytest.approx([0.0, 0.0], abs=1e-9)  # the centre of mass on the axis
     assert max(abs(v) for v in vals[8:11]) < 1e-12  # no products of inertia: no tilt
-    last_rpm = float(xr.open_dataset(folder / "series.nc")["rpm"].values[-1])
-    w = 2 * np.pi * last_rpm / 60  # the last sample, an average over its 2 ms
-    assert vals[16] == pytest.approx(cf.impeller_inertia(sim.cfg) * w, rel=0.05)  # L_z
+    # L_z = I w at the step the state was saved: the last thermo row, the run's
+    # last step (rpm printed to 8 digits). Not the last 2 ms sample of the
+    # series, an average that may differ from the end by 15 % in smoke's bed
+    log = (folder / "log.lammps").read_text().splitlines()
+    end = log.index(next(ln for ln in reversed(log) if ln.startswith("Loop time of")))
+    row = next(ln for ln in reversed(log[:end]) if ln.split() and ln.split()[0].isdigit())
+    step, _, last_rpm = (float(v) for v in row.split()[:3])
+    assert step == res.n_steps
+    w = 2 * np.pi * last_rpm / 60
+    assert vals[16] == pytest.approx(cf.impeller_inertia(sim.cfg) * w, rel=1e-6)  # L_z
