@@ -83,7 +83,8 @@ class Beds:
         dt = self._fill_dt(params)
         R = c["drum"]["diameter"] / 2.0
         r_core = imp["shaft_diameter"] / 2 + 1.05 * r
-        area = math.pi * ((R - 1.05 * r) ** 2 - r_core**2)
+        r_out = pour_radius(R, r, f["pour_radius"])
+        area = math.pi * (r_out**2 - r_core**2)
         z_lo = imp["clearance"] + imp["blade_height"] + imp["sphere_radius"] + 1.05 * r
         height = n_sand * 4 / 3 * math.pi * r**3 / (f["insert_fraction"] * area)
         z_hi = z_lo + max(height, 4 * r)
@@ -101,7 +102,7 @@ class Beds:
             "rho_imp": self.rho_imp,
             "box_xy": R + 0.01,
             "box_z": box_z,
-            "R_ins": R - 1.05 * r,
+            "R_ins": r_out,
             "R_core": r_core,
             "z_ins_lo": z_lo,
             "z_ins_hi": z_hi,
@@ -159,6 +160,17 @@ class Beds:
         write_text_atomic(folder / "bed.json", json.dumps(meta, indent=1))
         os.replace(tmp, folder / "bed.restart")
         return meta
+
+
+def pour_radius(drum_radius: float, r: float, pour: float) -> float:
+    """Outer radius of the fill's insertion cloud [m]: the whole drum (clear of
+    its wall by 1.05 r) for ``fill.pour_radius`` 0, else that radius, so the
+    sand is poured over the middle of the drum, onto the paddle, as the study's
+    deck did (``insert/stream`` from a 300 x 300 mm square above the paddle)."""
+    whole = drum_radius - 1.05 * r
+    if pour < 0:
+        raise ValueError(f"fill.pour_radius must be >= 0, not {pour}")
+    return whole if pour == 0 else min(pour, whole)
 
 
 @contextlib.contextmanager
