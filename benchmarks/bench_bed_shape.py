@@ -23,30 +23,14 @@ from pathlib import Path
 
 import numpy as np
 from _settings import add_set_option, settings  # benchmarks/
-from bench_fidelity import pairs  # the sibling script (benchmarks/)
+from bench_fidelity import pairs  # the sibling scripts (benchmarks/)
+from bench_packing import bed_xyzr
 
-from sandcal.dem import Simulator, engine
+from sandcal.dem import Simulator
 from sandcal.io.labdata import read_bulk_density
 from sandcal.seam import SimParams
 
 EDGES_MM = (0, 30, 60, 90, 110, 135, 160, 190, 227.5)
-
-
-def bed_xyzr(restart: Path) -> np.ndarray:
-    """x, y, z and radius of the sand spheres (type 1) of a bed restart [m]."""
-    engine.preload_mpi()
-    import lammps
-
-    lmp = lammps.lammps(cmdargs=["-log", "none", "-screen", "none", "-nocite"])
-    try:
-        lmp.command(f"read_restart {restart}")
-        x = np.array(lmp.numpy.extract_atom("x"))
-        r = np.array(lmp.numpy.extract_atom("radius"))
-        t = np.array(lmp.numpy.extract_atom("type"))
-    finally:
-        lmp.close()
-    sand = t == 1
-    return np.column_stack([x[sand], r[sand]])
 
 
 def profile(xyzr: np.ndarray, phi: float, edges_m) -> np.ndarray:

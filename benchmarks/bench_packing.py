@@ -38,8 +38,8 @@ from sandcal.dem import config as cf
 from sandcal.seam import SimParams
 
 
-def bed_positions(restart: Path) -> tuple[np.ndarray, np.ndarray]:
-    """z and radius of the sand spheres (type 1) of a bed restart [m]."""
+def bed_xyzr(restart: Path) -> np.ndarray:
+    """x, y, z and radius of the sand spheres (type 1) of a bed restart [m]."""
     engine.preload_mpi()
     import lammps
 
@@ -52,7 +52,13 @@ def bed_positions(restart: Path) -> tuple[np.ndarray, np.ndarray]:
     finally:
         lmp.close()
     sand = t == 1
-    return x[sand, 2], r[sand]
+    return np.column_stack([x[sand], r[sand]])
+
+
+def bed_positions(restart: Path) -> tuple[np.ndarray, np.ndarray]:
+    """z and radius of the sand spheres (type 1) of a bed restart [m]."""
+    xyzr = bed_xyzr(restart)
+    return xyzr[:, 2], xyzr[:, 3]
 
 
 def packing(z: np.ndarray, r: np.ndarray, drum_radius: float) -> tuple[float, float]:
