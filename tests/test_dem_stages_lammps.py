@@ -2,16 +2,21 @@
 each stage against the cold run at its drive, a warm start from a saved end
 state, the run cache of staged requests, and a staged run killed in stage 2.
 
-Agreement: the steady rpm of a warm (staged) stage and of the cold run at the
-same drive differ by the history of the bed, not only by the noise of a run.
-The bound is 2 combined standard errors plus the bed-to-bed scatter of the
-smoke preset at contact, 8.4 rpm (benchmarks/noise_floor.md). It holds at the
-point used here (15 kg, the paddle deep in the bed, drives well above stall:
-4.5 and 5.5 N m). It does not hold everywhere in smoke, whose paddle scrapes
-two layers of 20 mm spheres: at 10 kg and the calibration's drives the
-staged - cold differences over three beds were -39 to +24 rpm (mean -0.5),
-and a stage that follows a near-stall (15 kg, 3.5 N m, 3.9 rpm) stayed
-stalled where the cold run reached 40 rpm (docs/model.md).
+Agreement: the steady rpm of a staged stage and of the cold run at the same
+drive differ by the history of the bed, not only by the noise of a run. At
+the point used here (15 kg, the paddle deep in the bed, drives well above
+stall: 4.5 and 5.5 N m) stage 2 − cold over 5 smoke beds (seeds 1-5,
+``benchmarks/bench_stage_spread.py``, 2026-12-21) was -16.6 to +14.9 rpm,
+mean +2.6, sd 14.3: the bound is 3 sd. (The bound before, 2 combined standard
+errors plus 8.4 rpm, the bed-to-bed scatter of one run's rpm, was 19-22 rpm:
+it passed these five beds but failed a sixth by 4 rpm.) It does not hold
+everywhere in smoke, whose paddle scrapes two layers of 20 mm spheres: at
+10 kg and the calibration's drives the staged - cold differences over three
+beds were -39 to +24 rpm (mean -0.5), and a stage that follows a near-stall
+(15 kg, 3.5 N m, 3.9 rpm) stayed stalled where the cold run reached 40 rpm
+(docs/model.md). A warm start from stage 1's saved end state is stage 2
+again, to the bit: the restart holds the whole state, contact histories
+included, and with stable contacts nothing is reordered.
 """
 
 from __future__ import annotations
@@ -36,12 +41,8 @@ pytestmark = [pytest.mark.lammps, pytest.mark.slow]
 
 dem = pytest.importorskip("sandcal.dem")
 
-BED_SCATTER_RPM = 8.4  # smoke, 10 kg, contact: sd of the steady rpm over 5 beds
+STAGED_COLD_SD_RPM = 14.3  # sd of stage 2 - cold over 5 beds (bench_stage_spread.py)
 MASS, DRIVES = 15.0, [(0.19005, 4.5), (0.148107, 5.5)]
-
-
-def bound(a, b) -> float:
-    return 2 * math.hypot(a.rpm_se, b.rpm_se) + BED_SCATTER_RPM
 
 
 @pytest.fixture(scope="module")
@@ -69,7 +70,7 @@ def test_two_stages_agree_with_two_cold_runs(runs):
     assert staged[0].rpm == cold[0].rpm and staged[0].n_steps == cold[0].n_steps
     # stage 2 starts from stage 1's end and agrees with the cold run at its drive
     s2, c2 = staged[1], cold[1]
-    assert abs(s2.rpm - c2.rpm) <= bound(s2, c2), (s2.rpm, s2.rpm_se, c2.rpm, c2.rpm_se)
+    assert abs(s2.rpm - c2.rpm) <= 3 * STAGED_COLD_SD_RPM, (s2.rpm, s2.rpm_se, c2.rpm, c2.rpm_se)
     assert s2.extra["start"] == staged[0].extra["end_state"]
     assert s2.extra["t_discard"] == sim.cfg["steady"]["t_discard_warm"]
     # the series says which stage each sample is of; stage 2's own series counts from 0
@@ -86,16 +87,20 @@ def test_two_stages_agree_with_two_cold_runs(runs):
     assert abs(resid) <= 2 * math.hypot(s2.extra["motor_torque_se"], s2.sand_torque_se) + 1e-3
 
 
-def test_warm_start_from_a_saved_state_agrees_with_the_cold_run(runs):
-    sim, staged, cold, warm, _ = runs
+def test_warm_start_from_a_saved_state_is_stage_2_again(runs):
+    sim, staged, cold, warm, series = runs
     assert warm.ok and warm.steady, warm.reason
     assert sim.has_state(staged[0].extra["end_state"])
-    assert abs(warm.rpm - cold[1].rpm) <= bound(warm, cold[1])
-    # a warm start is stage 2 of the staged run under another name: the same state id.
-    # It is not the same trajectory (LAMMPS rebuilds its neighbour lists and sorts the
-    # atoms anew after read_restart), so its rpm is another sample of that stage
+    # a warm start is stage 2 of the staged run under another name: the same state
+    # id, and the same trajectory to the bit (the restart holds positions,
+    # velocities, contact histories and the body's state; stable contacts
+    # reorder nothing), so the same rpm as stage 2, within the bound of cold
     assert warm.extra["end_state"] == staged[1].extra["end_state"]
     assert warm.extra["t_discard"] == sim.cfg["steady"]["t_discard_warm"]
+    assert warm.rpm == staged[1].rpm and warm.n_steps == staged[1].n_steps
+    mine = xr.load_dataset(Path(warm.workdir) / "series.nc")
+    np.testing.assert_array_equal(mine["rpm"].values, series["own"]["rpm"].values)
+    assert abs(warm.rpm - cold[1].rpm) <= 3 * STAGED_COLD_SD_RPM
 
 
 def test_no_sand_stages_follow_the_motor_curve_and_forget_the_old_drive_sooner(tmp_path):
