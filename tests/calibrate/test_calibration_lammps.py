@@ -11,16 +11,22 @@ from sandcal.standin import Truth, make_targets
 pytestmark = [pytest.mark.lammps, pytest.mark.slow]
 
 
-def test_tiny_calibration_through_lammps(tmp_path):
-    dem = pytest.importorskip("sandcal.dem")
+def tiny_targets():
+    """One point (400 kPa), no sand / dry 10 kg / moist 10 kg at the rig's scale:
+    no sand 290 rpm, dry 10 kg 150, moist 10 kg 110, each +- 8 rpm."""
     truth = Truth(period={400.0: 0.2}, t_stall={400.0: 3.0}, ced={0.0: 0.0, 2.0: 0.0})
     targets = make_targets(truth=truth, masses={0.0: (0.0, 10.0), 2.0: (0.0, 10.0)}, seed=0)
-    # rpm of the rig's scale: no sand 290, dry 10 kg 150, moist 10 kg 110
     targets["baseline_ref_rpm"][:] = 290.0
     targets["pooled_rpm"].loc[dict(mass=0.0)] = 290.0
     targets["pooled_rpm"].loc[dict(moisture=0.0, mass=10.0)] = 150.0
     targets["pooled_rpm"].loc[dict(moisture=2.0, mass=10.0)] = 110.0
     targets["pooled_rpm_se"][:] = 8.0
+    return targets
+
+
+def test_tiny_calibration_through_lammps(tmp_path):
+    dem = pytest.importorskip("sandcal.dem")
+    targets = tiny_targets()
     sim = dem.Simulator(preset="smoke", workdir=tmp_path / "dem")
     cache = tmp_path / "runs"
     ds = calibrate(targets, sim, cache=cache, settings=Settings(t_stall_guess=3.0, max_runs=16))
@@ -34,12 +40,19 @@ def test_tiny_calibration_through_lammps(tmp_path):
     assert float(ds.period.sel(point=400.0)) == pytest.approx(
         2 * math.pi * (1 / (290.0 * 2 * math.pi / 60) - c / t), rel=1e-6
     )
-    # the dry and moist points are matched within the tolerance plus the target error
-    tol = ds.attrs["tolerance_rpm"]
-    assert np.nanmax(np.abs(ds.difference.values)) < tol + 3 * 8.0
-    # moist sand needs cohesion to turn slower at the same drive
-    assert float(ds.ced.sel(moisture=2.0)) > 0
-    assert float(ds.ced_se.sel(moisture=2.0)) > 0
+    # every point has a model value, and the sand loads the paddle: the dry 10 kg
+    # point turns well below the no-sand one, as its target does. How close the
+    # smoke model comes to the targets depends on the bed: over bed seeds 1-5 the
+    # largest |model - target| was 46 / 87 / 56 / 102 / 46 rpm, the moist point
+    # 40-100 rpm too fast on three beds, with the CED from 10 to 8,160 J/m^3
+    # (benchmarks/bench_tiny_calibration_spread.py, 2026-12-21), so this
+    # test does not bound it; the search's accuracy is tested against the
+    # stand-in and, through LAMMPS, by test_self_consistency_lammps.py
+    assert np.all(np.isfinite(ds.model_rpm.sel(point=400.0).values))
+    dry = float(ds.model_rpm.sel(moisture=0.0, mass=10.0, point=400.0))
+    assert dry < nosand - 3 * 8.0
+    ced = float(ds.ced.sel(moisture=2.0))
+    assert 0 <= ced and np.isfinite(ced)
     # a second call is served from the cache
     again = calibrate(targets, sim, cache=cache, settings=Settings(t_stall_guess=3.0, max_runs=16))
     assert again.attrs["n_simulations_new"] == 0
