@@ -222,8 +222,10 @@ def sort_once_block(sort: bool) -> str:
 
     ``create_atoms random`` stores the spheres in random order in memory, so
     the pair loop of every run on an unsorted bed reads each sphere's
-    neighbours from scattered addresses: runs on a 48,000-sphere ``r3mm`` bed
-    were 2.1-2.5 times faster once the bed was sorted, while the 2,600
+    neighbours from scattered addresses: on a 48,000-sphere ``r3mm`` bed the
+    first 1000 steps were 2.1 times faster once the bed was sorted, and a
+    whole ``r3mm`` run to steady 1.7 times (the gain fades as the paddle stirs
+    the bed out of order), while the 2,600
     spheres of a ``fast`` bed fit in a core's cache and gain nothing
     (``benchmarks/sorted_bed.md``). The fill sorts the bed after it has
     settled and before it is saved; the order then stays fixed in every run,
