@@ -201,7 +201,7 @@ def test_held_impeller_does_not_tilt_in_a_long_run(tmp_path, beds):
     assert max(abs(v) for v in vals[8:11]) < 1e-12  # no products of inertia: no tilt
     # L_z = I w at the step the state was saved: the last thermo row, the run's
     # last step (rpm printed to 8 digits). Not the last 2 ms sample of the
-    # series, an average that may differ from the end by 15 % in smoke's bed
+    # series, an average that differed from the end by 16 % on a smoke bed
     log = (folder / "log.lammps").read_text().splitlines()
     end = log.index(next(ln for ln in reversed(log) if ln.startswith("Loop time of")))
     row = next(ln for ln in reversed(log[:end]) if ln.split() and ln.split()[0].isdigit())

@@ -44,7 +44,7 @@ def test_tiny_calibration_through_lammps(tmp_path):
     # point turns well below the no-sand one, as its target does. How close the
     # smoke model comes to the targets depends on the bed: over bed seeds 1-5 the
     # largest |model - target| was 46 / 87 / 56 / 102 / 46 rpm, the moist point
-    # 40-100 rpm too fast on three beds, with the CED from 10 to 8,160 J/m^3
+    # 56-102 rpm too fast on three beds, with the CED from 10 to 8,160 J/m^3
     # (benchmarks/bench_tiny_calibration_spread.py, 2026-12-21), so this
     # test does not bound it; the search's accuracy is tested against the
     # stand-in and, through LAMMPS, by test_self_consistency_lammps.py
