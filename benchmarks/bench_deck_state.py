@@ -48,16 +48,10 @@ from bench_deck import timing  # the same parser of LAMMPS' timing breakdown
 from sandcal.dem import config as cf
 from sandcal.dem import deck, engine
 
-# Sort the atoms by position once, then never again (stable contacts). A sort
-# changes which sphere of a touching pair has the lower index, so it hands the
-# history of those contacts over once (the rolling spring reversed,
-# ``deck.atoms_block``): for timing, and for benchmarks/bench_sorted_bed.py.
-SORT_ONCE = (
-    "# sort the atoms by position once (benchmarks/sorted_bed.md)\n"
-    "atom_modify     sort 1 0.0\n"
-    "run             0 post no\n"
-    "atom_modify     sort 0 0.0\n"
-)
+# The fill's sort (``fill.sort_bed``), here on any saved state: a sort changes
+# which sphere of a touching pair has the lower index, so it hands the history
+# of those contacts over once (the rolling spring reversed, ``deck.atoms_block``).
+SORT_ONCE = deck.sort_once_block(True) + "\n"
 
 
 def prepare(
