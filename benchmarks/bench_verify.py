@@ -14,6 +14,11 @@ costs nothing) and prints, per point, the table's value, its drift, the
 verified value and the experiment; then the RMS and max of model - experiment
 over the table's points with the table's values and with the verified ones
 (the no-sand points are exact by construction and kept).
+
+``--model-config FILE`` runs the same parameters under other DEM model settings
+(a TOML over the preset's, as ``sandcal calibrate --model-config`` takes), e.g.
+another rolling friction: how a contact-model change moves every point before
+any recalibration (``contact_campaign.md``).
 """
 
 from __future__ import annotations
@@ -57,15 +62,29 @@ def requests(ds):
     return out
 
 
-def run(processed: Path, workers: int = 1, calibration: Path | None = None) -> dict:
+def simulator(ds, processed: Path, model_config: Path | None = None):
+    """The calibration's own simulator (its preset), with the settings of
+    *model_config* over the preset's when given: the same parameters under
+    another contact model, in their own run-cache entries."""
+    from sandcal import pipeline
+
+    preset = json.loads(ds.attrs["simulator_identity"]).get("preset", "fast")
+    return pipeline.simulator("dem", processed, preset=preset, model_config_file=model_config)
+
+
+def run(
+    processed: Path,
+    workers: int = 1,
+    calibration: Path | None = None,
+    model_config: Path | None = None,
+) -> dict:
     import xarray as xr
 
-    from sandcal import pipeline
     from sandcal.calibrate.runner import RunCache, Runner
 
     ds = xr.load_dataset(calibration or processed / "calibration.nc")
-    preset = json.loads(ds.attrs["simulator_identity"]).get("preset", "fast")
-    sim = pipeline.simulator("dem", processed, preset=preset)
+    sim = simulator(ds, processed, model_config)
+    preset = sim.preset
     runner = Runner(sim, RunCache(processed / "cache" / "runs"), workers=workers, max_runs=10**6)
     rows = []
     for rec in runner.run(requests(ds), desc="verify at the final parameters"):
@@ -107,16 +126,14 @@ def run(processed: Path, workers: int = 1, calibration: Path | None = None) -> d
     }
 
 
-def dry(processed: Path, calibration: Path | None) -> int:
+def dry(processed: Path, calibration: Path | None, model_config: Path | None = None) -> int:
     """Print which verification runs are in the cache already."""
     import xarray as xr
 
-    from sandcal import pipeline
     from sandcal.calibrate.runner import RunCache, run_key
 
     ds = xr.load_dataset(calibration or processed / "calibration.nc")
-    preset = json.loads(ds.attrs["simulator_identity"]).get("preset", "fast")
-    ident = pipeline.simulator("dem", processed, preset=preset).identity()
+    ident = simulator(ds, processed, model_config).identity()
     cache = RunCache(processed / "cache" / "runs")
     reqs = requests(ds)
     hits = [sorted(t)[0] for p, t, _ in reqs if run_key(p, ident) in cache]
@@ -155,12 +172,19 @@ def main(argv=None) -> int:
         "--calibration", default=None, type=Path, help="default PROCESSED/calibration.nc"
     )
     ap.add_argument("--workers", type=int, default=1)
+    ap.add_argument(
+        "--model-config",
+        default=None,
+        type=Path,
+        help="TOML of DEM model settings over the preset's (as sandcal calibrate's): "
+        "the calibration's parameters under another contact model",
+    )
     ap.add_argument("--out", default=None, type=Path)
     ap.add_argument("--dry-run", action="store_true", help="only say which runs are cached")
     args = ap.parse_args(argv)
     if args.dry_run:
-        return dry(args.processed, args.calibration)
-    res = run(args.processed, args.workers, args.calibration)
+        return dry(args.processed, args.calibration, args.model_config)
+    res = run(args.processed, args.workers, args.calibration, args.model_config)
     print(show(res))
     if args.out:
         args.out.write_text(json.dumps(res, indent=1))

@@ -36,3 +36,25 @@ def test_requests_are_the_searchs_own_runs_at_the_final_parameters(bench):
     assert {r[0].bulk_density for r in reqs if next(iter(r[1]))[0] == 2.0} == {
         5.0 * round(st.theta.bulk[2.0] / 5.0)
     }
+
+
+def test_model_config_runs_the_same_parameters_under_other_contact_settings(bench, tmp_path):
+    """``--model-config`` changes the simulator's settings, and so its identity
+    (every run key), and nothing else: the preset stays the calibration's."""
+    import json
+
+    import xarray as xr
+
+    ds = xr.Dataset(attrs={"simulator_identity": json.dumps({"preset": "smoke"})})
+    toml = tmp_path / "pair.toml"
+    toml.write_text("[sand]\nrolling_friction = 0.02\nwall_friction = 0.2\n")
+    plain = bench.simulator(ds, tmp_path)
+    other = bench.simulator(ds, tmp_path, toml)
+    assert plain.preset == other.preset == "smoke"
+    assert other.cfg["sand"]["rolling_friction"] == 0.02
+    assert other.cfg["sand"]["wall_friction"] == 0.2
+    assert plain.cfg["sand"]["rolling_friction"] != 0.02
+    assert plain.identity()["config_hash"] != other.identity()["config_hash"]
+    assert {k: v for k, v in plain.cfg.items() if k != "sand"} == {
+        k: v for k, v in other.cfg.items() if k != "sand"
+    }
