@@ -164,7 +164,7 @@ def fast_twins(processed: Path, coarse: str = "fast", workers: int = 1) -> list[
     reqs = []
     for key in correction_points(st.problem):
         mo, m, p = key
-        params = st.theta.params(mo, m, p, settings.seed, settings.bulk_for(mo))
+        params = st.theta.params(mo, m, p, settings.seed, *settings.run_inputs(mo))
         reqs.append((params, {key}, "fast twin"))
     runner = Runner(c_sim, st.runner.cache, workers=workers)
     rows = []

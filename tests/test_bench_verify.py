@@ -31,7 +31,7 @@ def test_requests_are_the_searchs_own_runs_at_the_final_parameters(bench):
     for params, tags, _ in reqs:
         ((mo, m, p),) = tags
         assert m > 0
-        assert params == st.theta.params(mo, m, p, settings.seed, settings.bulk_for(mo))
+        assert params == st.theta.params(mo, m, p, settings.seed, *settings.run_inputs(mo))
     # the moist bulk densities are calibrated, and rounded as the search rounds them
     assert {r[0].bulk_density for r in reqs if next(iter(r[1]))[0] == 2.0} == {
         5.0 * round(st.theta.bulk[2.0] / 5.0)

@@ -191,20 +191,30 @@ def simulator(
     ``<processed>/cache/dem``, with :data:`CALIBRATION_CONFIG` and *se_target*
     (``steady.se_target``, precision on demand) over the settings of
     *model_config_file*, see :func:`~sandcal.io.modelconfig.model_config`) or
-    ``"standin"`` (the analytic stand-in)."""
+    ``"standin"`` (the analytic stand-in).
+
+    The LAMMPS simulator comes wrapped in :class:`~sandcal.contact.SandVariants`,
+    so that a run with its own sand contact settings (``SimParams.sand``, a
+    contact law per moisture) runs with them, in the same work folders."""
     if kind == "standin":
         from .standin import StandIn
 
         return StandIn()
+    from .contact import SandVariants, sand_config
     from .dem import Simulator
 
     base = CALIBRATION_CONFIG | ({"steady": {"se_target": se_target}} if se_target > 0 else {})
-    return Simulator(
-        preset=preset,
-        config=model_config(model_config_file, preset, base),
-        mpi_ranks=mpi_ranks,
-        workdir=Path(processed) / "cache" / "dem",
-    )
+    config = model_config(model_config_file, preset, base)
+
+    def make(sand: dict | None = None):
+        return Simulator(
+            preset=preset,
+            config=sand_config(config, sand) if sand else config,
+            mpi_ranks=mpi_ranks,
+            workdir=Path(processed) / "cache" / "dem",
+        )
+
+    return SandVariants(make(), make)
 
 
 def _calibration_inputs(
@@ -227,22 +237,25 @@ def _calibration_inputs(
     verify_seeds=1,
     model_config_file=None,
     precision=0.0,
+    sand_contact=None,
 ):
     """The simulator, its kind (or None), the targets and the settings of a calibration."""
     from .calibrate import Settings
     from .calibrate.settings import BED_SCATTER_RPM, run_se_target
     from .errors import InputError
     from .fit import calibration_targets
-    from .io.labdata import bulk_density_for
+    from .io.labdata import bulk_density_for, read_sand_contact
     from .io.trendlines import open_trendlines
 
     kind = sim if isinstance(sim, str) else None
     for given, flag in (
         (model_config_file is not None, "--model-config"),
         (precision, "--precision"),
+        (sand_contact is not None, "--sand-contact"),
     ):
         if given and kind != "dem":
             raise InputError(f"{flag} sets the DEM runs; it needs --simulator dem", value=kind)
+    contact = read_sand_contact(sand_contact) if sand_contact is not None else {}
     trend = open_trendlines(Path(trendlines) if trendlines else processed / TRENDLINES)
     targets = calibration_targets(trend, list(points))
     floor = BED_SCATTER_RPM.get(preset, 0.0) if kind == "dem" else 0.0
@@ -270,6 +283,7 @@ def _calibration_inputs(
         staged=bool(staged),
         verify_rounds=int(verify_rounds),
         verify_seeds=int(verify_seeds),
+        sand_contact=contact,
     )
     return sim, kind, targets, settings
 
@@ -313,6 +327,7 @@ def calibrate(
     fine_runs: int = 15,
     model_config_file: PathLike | None = None,
     precision: float = 0.0,
+    sand_contact: PathLike | None = None,
 ) -> CalibrationOutput:
     """Calibrate against ``<processed>/trendlines.nc`` (or *trendlines*).
 
@@ -338,6 +353,9 @@ def calibrate(
     text is kept in ``calibration.nc``. *precision* > 0 (precision on demand)
     runs each DEM run until its rpm's error is that fraction of the smallest
     error a point carries in the fit (:func:`~sandcal.calibrate.settings.run_se_target`).
+    *sand_contact* is a CSV of the sand contact law per moisture
+    (:func:`~sandcal.io.labdata.read_sand_contact`, ``Settings.sand_contact``):
+    the runs with sand at a moisture it lists take its frictions.
     Writes ``calibration.nc``,
     ``model_vs_experiment.csv`` and the calibration figures under ``figures/``
     (unless *figures* is false).
@@ -360,6 +378,7 @@ def calibrate(
         verify_seeds=verify_seeds,
         model_config_file=model_config_file,
         precision=precision,
+        sand_contact=sand_contact,
     )
     sim, kind, targets, settings = _calibration_inputs(
         processed, sim, points=points, moistures=moistures, preset=preset, **inputs

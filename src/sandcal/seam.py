@@ -41,6 +41,14 @@ class SimParams:
         workdir. ``""`` (the default) starts from rest in the freshly settled
         bed. :meth:`as_dict` leaves it out when empty, so the cache keys of
         runs from rest are those they always had.
+    sand : tuple
+        This run's own sand contact settings over the simulator's: sorted
+        ``(key, value)`` pairs of :data:`SAND_KEYS` (sliding, wall and rolling
+        friction), e.g. ``(("rolling_friction", 0.02), ("wall_friction", 0.2))``:
+        a contact law per moisture content (``sandcal calibrate
+        --sand-contact``). ``()`` (the default) keeps the simulator's, and
+        :meth:`as_dict` leaves it out, so the cache keys of such runs are those
+        they always had.
     """
 
     mass: float
@@ -51,12 +59,46 @@ class SimParams:
     dt_scale: float = 1.0
     bulk_density: float = 0.0
     start: str = ""
+    sand: tuple = ()
+
+    def __post_init__(self):
+        # JSON (a run cache, a Dask worker) brings lists back: normalize
+        object.__setattr__(self, "sand", sand_overrides(dict(self.sand)))
 
     def as_dict(self) -> dict:
         d = asdict(self)
         if not d["start"]:
             del d["start"]
+        if not d["sand"]:
+            del d["sand"]
+        else:
+            d["sand"] = [list(kv) for kv in self.sand]
         return d
+
+
+#: The sand contact settings a run may set for itself (``SimParams.sand``):
+#: keys of the ``[sand]`` table of ``sandcal/dem/defaults.toml``.
+SAND_KEYS = ("friction", "wall_friction", "rolling_friction")
+
+
+def sand_overrides(values: dict) -> tuple:
+    """``SimParams.sand`` from a mapping of :data:`SAND_KEYS` to numbers: the
+    pairs sorted by key, each value a finite float >= 0.
+
+    Raises
+    ------
+    ValueError
+        An unknown key, or a value that is not a finite number >= 0.
+    """
+    out = []
+    for k, v in sorted(values.items()):
+        if k not in SAND_KEYS:
+            raise ValueError(f"not a sand contact setting: {k!r} (one of {', '.join(SAND_KEYS)})")
+        v = float(v)
+        if not (v >= 0.0 and v < float("inf")):
+            raise ValueError(f"{k} must be a finite number >= 0, not {v}")
+        out.append((k, v))
+    return tuple(out)
 
 
 @dataclass

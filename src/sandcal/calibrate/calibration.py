@@ -298,7 +298,7 @@ def stage_chi2(st: State, moisture: float | None = None) -> dict:
         if runs and drift == 0.0:
             model = _pooled(runs)[0]  # the table's value
         elif st.S is not None:
-            params = st.theta.params(*key, st.settings.seed, st.settings.bulk_for(key[0]))
+            params = st.theta.params(*key, st.settings.seed, *st.settings.run_inputs(key[0]))
             model = st.predict(key, params)
         else:
             continue
@@ -340,7 +340,7 @@ def run_sets(st: State, rounds: list) -> list[tuple[Theta, str, dict]]:
                 drives = beds.setdefault((p.ced, p.bulk_density), {}).setdefault(key[2], set())
                 drives.add((p.period, p.t_stall))
         pts = sorted({k[2] for k in keys})
-        own = [[th.params(*k, sets.seed, sets.bulk_for(m)) for k in keys] for th in rounds]
+        own = [[th.params(*k, sets.seed, *sets.run_inputs(m)) for k in keys] for th in rounds]
         for (ced, bulk), by_pt in sorted(beds.items()):
             options = [sorted(by_pt.get(pt, ())) for pt in pts]
             if not all(options) or math.prod(len(o) for o in options) > 8:
@@ -352,7 +352,7 @@ def run_sets(st: State, rounds: list) -> list[tuple[Theta, str, dict]]:
                     ced={m: ced},
                     bulk={m: bulk} if sets.bulk_calibrated(m) else {},
                 )
-                at = [theta.params(*k, sets.seed, sets.bulk_for(m)) for k in keys]
+                at = [theta.params(*k, sets.seed, *sets.run_inputs(m)) for k in keys]
                 runs = [st.record_at(params) for params in at]
                 if at in own or any(r is None or not r.ok for r in runs):
                     continue
@@ -481,7 +481,7 @@ def _largest_change(st: State, a: Theta, b: Theta, moisture: float | None = None
     change = 0.0
     for key in sorted(st.active):
         if key[1] > 0 and moisture in (None, key[0]):
-            p_a = a.params(*key, sets.seed, sets.bulk_for(key[0]))
-            p_b = b.params(*key, sets.seed, sets.bulk_for(key[0]))
+            p_a = a.params(*key, sets.seed, *sets.run_inputs(key[0]))
+            p_b = b.params(*key, sets.seed, *sets.run_inputs(key[0]))
             change = max(change, abs(st.predict(key, p_a) - st.predict(key, p_b)))
     return change

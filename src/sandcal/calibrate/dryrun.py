@@ -64,6 +64,7 @@ def _row(phase, key, seed, theta, sim, settings: Settings) -> dict:
         theta.t_stall[point],
         seed,
         bulk_density=settings.bulk_for(moisture),
+        sand=settings.sand_for(moisture),
     )
     return {
         "phase": phase,

@@ -61,7 +61,7 @@ def _model_vs_experiment(st: State, moist, masses, pts) -> dict:
         elif st.predict_missing and st.S is not None:
             # multi-fidelity: no fine run here, the corrected surrogate's value;
             # its error is one fine run's DEM noise (the correction's own)
-            params = st.theta.params(*key, st.settings.seed, st.settings.bulk_for(t.moisture))
+            params = st.theta.params(*key, st.settings.seed, *st.settings.run_inputs(t.moisture))
             out["mod"][i, j, k] = st.predict(key, params)
             out["mod_se"][i, j, k] = st.sigma if t.mass > 0 else 0.0
             out["seeds"][i, j, k] = 0.0

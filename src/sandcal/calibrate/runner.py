@@ -145,13 +145,15 @@ def _round(x: float, sig: int = 6) -> float:
 
 
 def make_params(
-    mass, ced, period, t_stall, seed=1, dt_scale=1.0, bulk_density=0.0, start=""
+    mass, ced, period, t_stall, seed=1, dt_scale=1.0, bulk_density=0.0, start="", sand=()
 ) -> SimParams:
     """SimParams with the drive rounded to 6 significant digits (stable cache keys).
 
-    An empty drum has no bed: its CED and bulk density are 0, so the no-sand
-    runs are shared by all moisture contents. *start* is the end state to
-    start from (``""``: from rest; see :class:`~sandcal.seam.SimParams`)."""
+    An empty drum has no bed: its CED, bulk density and sand settings are 0 /
+    0 / ``()``, so the no-sand runs are shared by all moisture contents.
+    *start* is the end state to start from (``""``: from rest; see
+    :class:`~sandcal.seam.SimParams`), *sand* the run's own sand contact
+    settings (``Settings.sand_for``)."""
     return SimParams(
         mass=float(mass),
         ced=_round(float(ced)) if mass > 0 else 0.0,
@@ -161,6 +163,7 @@ def make_params(
         dt_scale=float(dt_scale),
         bulk_density=_round(float(bulk_density)) if mass > 0 else 0.0,
         start=str(start),
+        sand=tuple(sand) if mass > 0 else (),
     )
 
 

@@ -55,9 +55,10 @@ class Theta:
     ced: dict
     bulk: dict = field(default_factory=dict)  # calibrated bulk density per moisture [kg/m^3]
 
-    def params(self, tgt_moisture, mass, point, seed, bulk_density=0.0):
+    def params(self, tgt_moisture, mass, point, seed, bulk_density=0.0, sand=()):
         """The run at a target, with the calibrated bulk density where there is
-        one (rounded to BULK_STEP), else *bulk_density* (the input)."""
+        one (rounded to BULK_STEP), else *bulk_density* (the input), and the
+        moisture's sand contact settings *sand* (``Settings.sand_for``)."""
         if tgt_moisture in self.bulk:
             bulk_density = BULK_STEP * round(self.bulk[tgt_moisture] / BULK_STEP)
         return make_params(
@@ -67,6 +68,7 @@ class Theta:
             self.t_stall[point],
             seed,
             bulk_density=bulk_density,
+            sand=sand,
         )
 
 
@@ -405,7 +407,11 @@ class State:
         at (``verified_at``)."""
         theta = self.verified_at.get(key[0], self.theta) if self.theta_fixed else self.theta
         target = theta.params(
-            key[0], key[1], key[2], self.settings.seed, self.settings.bulk_for(key[0])
+            key[0],
+            key[1],
+            key[2],
+            self.settings.seed,
+            *self.settings.run_inputs(key[0]),
         )
         best, drift = None, math.inf
         for r in self.records():
@@ -463,7 +469,11 @@ class State:
         for key in sorted(self.active):
             rec, drift = self.best_record(key)
             params = self.theta.params(
-                key[0], key[1], key[2], self.settings.seed, self.settings.bulk_for(key[0])
+                key[0],
+                key[1],
+                key[2],
+                self.settings.seed,
+                *self.settings.run_inputs(key[0]),
             )
             if self.failed_at(key, params):
                 continue
@@ -484,7 +494,11 @@ class State:
                 continue
             rec, drift = self.best_record(key)
             params = self.theta.params(
-                key[0], key[1], key[2], self.settings.seed, self.settings.bulk_for(key[0])
+                key[0],
+                key[1],
+                key[2],
+                self.settings.seed,
+                *self.settings.run_inputs(key[0]),
             )
             if (rec is None or drift > 0.0) and not self.failed_at(key, params):
                 reqs.append((params, {key}, "verify final"))

@@ -161,6 +161,13 @@ class Settings:
         fractions of the no-sand rpm at that pressure. Free running (above 0.9:
         8.7 rpm of scatter) and near stall (below 0.2: 4.5 rpm) scatter 2-4
         times less.
+    sand_contact : dict
+        The sand contact law per moisture content: moisture [percent] -> a
+        dict of :data:`~sandcal.seam.SAND_KEYS` (sliding, wall and rolling
+        friction) over the simulator's settings for every run with sand at
+        that moisture (``SimParams.sand``; ``sandcal calibrate
+        --sand-contact``). A moisture not in it, and every no-sand run, keep
+        the simulator's. Empty (the default): one contact law for all.
     staged : bool
         Run the requests of one round that share a bed (same mass, CED, bulk
         density, seed) as one staged simulation, the drives in increasing
@@ -193,6 +200,7 @@ class Settings:
     combine_tol: float = 0.25
     verify_seeds: int = 1
     seed_band: tuple = (0.2, 0.9)
+    sand_contact: dict = field(default_factory=dict)
 
     def bulk_calibrated(self, moisture: float) -> bool:
         """Whether the bulk density at *moisture* is calibrated: a prior centre,
@@ -205,6 +213,19 @@ class Settings:
         residual of its prior: ``(bulk - centre) / (bulk_prior_rel centre)``."""
         centre = self.bulk_for(moisture)
         return (bulk - centre) / (self.bulk_prior_rel * centre)
+
+    def sand_for(self, moisture: float) -> tuple:
+        """``SimParams.sand`` of the runs with sand at *moisture*: ``()`` (the
+        simulator's contact law) unless ``sand_contact`` gives one."""
+        from ..seam import sand_overrides
+
+        return sand_overrides(self.sand_contact.get(float(moisture), {}))
+
+    def run_inputs(self, moisture: float) -> tuple[float, tuple]:
+        """The inputs of a run with sand at *moisture* besides the parameters:
+        ``(bulk_for(moisture), sand_for(moisture))``, the last two arguments
+        of ``Theta.params``."""
+        return self.bulk_for(moisture), self.sand_for(moisture)
 
     def bulk_for(self, moisture: float) -> float:
         """Bulk density at *moisture* [kg/m^3], 0 (the simulator's default) if not given."""

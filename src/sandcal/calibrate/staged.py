@@ -62,7 +62,7 @@ def chain_requests(reqs: list) -> tuple[list, list]:
     beds: dict = {}
     for req in reqs:
         p = req[0]
-        bed = (p.mass, p.ced, p.bulk_density, p.seed, p.dt_scale, p.start)
+        bed = (p.mass, p.ced, p.bulk_density, p.seed, p.dt_scale, p.start, p.sand)
         beds.setdefault(bed, []).append(req)
     chains, singles = [], []
     for bed, group in beds.items():

@@ -101,6 +101,20 @@ def fidelity_notes(ds: xr.Dataset) -> list[str]:
     ]
 
 
+def contact_notes(ds: xr.Dataset) -> list[str]:
+    """One line naming the sand contact law per moisture, where the
+    calibration gave a moisture its own (``Settings.sand_contact``)."""
+    table = json.loads(ds.attrs.get("settings", "{}")).get("sand_contact") or {}
+    parts = []
+    for mo, values in sorted(table.items(), key=lambda kv: float(kv[0])):
+        if values:
+            given = ", ".join(f"{k} {float(v):g}" for k, v in sorted(values.items()))
+            parts.append(f"{float(mo):g} %: {given}")
+    if not parts:
+        return []
+    return ["sand contact law per moisture (the model's elsewhere): " + "; ".join(parts)]
+
+
 def summary(ds: xr.Dataset) -> str:
     """The calibrated parameters beside the study's, the best mappings, model
     against experiment, the DEM runs and any failed run, as text."""
@@ -123,6 +137,7 @@ def summary(ds: xr.Dataset) -> str:
         )
     lines += identification_notes(ds)
     a = ds.attrs
+    lines += contact_notes(ds)
     best = json.loads(a.get("best_mapping", "{}"))
     if best:
         lines.append(

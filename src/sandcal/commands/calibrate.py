@@ -78,6 +78,15 @@ def add_arguments(p):
         "values are the centres of a prior and are calibrated with the CED",
     )
     p.add_argument(
+        "--sand-contact",
+        default=None,
+        metavar="CSV",
+        help="the sand contact law per moisture content: columns moisture_percent and any of "
+        "friction, wall_friction, rolling_friction (a blank cell, or a moisture without a row, "
+        "keeps the model's value); the runs with sand at a listed moisture use them "
+        "(docs/calibration.md, 'A contact law per moisture')",
+    )
+    p.add_argument(
         "--staged",
         action="store_true",
         help="run the pressure points of one bed as one simulation, the drive stepped up "
@@ -202,6 +211,7 @@ def run(args) -> int:
         verify_seeds=args.verify_seeds,
         model_config_file=args.model_config,
         precision=args.precision,
+        sand_contact=args.sand_contact,
     )
     if args.dry_run:
         rows = pipeline.calibration_plan(args.processed, args.simulator, **kw)

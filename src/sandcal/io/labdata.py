@@ -132,6 +132,81 @@ def bulk_density_for(path, moistures) -> dict[float, float]:
     return table
 
 
+def read_sand_contact(path) -> dict[float, dict[str, float]]:
+    """A sand contact law per moisture content (``sandcal calibrate --sand-contact``).
+
+    A CSV with ``#`` comment lines: the column ``moisture_percent`` and one or
+    more of ``friction``, ``wall_friction`` and ``rolling_friction``
+    (:data:`~sandcal.seam.SAND_KEYS`, the ``[sand]`` keys of
+    ``sandcal/dem/defaults.toml``). A blank cell keeps the model's value
+    there; a moisture without a row keeps all of them. For example, the
+    study's contact law for dry sand and a smoother, freer-rolling one for
+    moist sand::
+
+        moisture_percent,rolling_friction,wall_friction
+        2,0.02,0.2
+        4,0.02,0.2
+
+    Returns
+    -------
+    dict
+        moisture [percent] -> {key: value} (only the cells given).
+
+    Raises
+    ------
+    InputError
+        Missing file or column, an unknown column, or a value that is not a
+        finite number >= 0 (naming the file, the line and the value).
+    """
+    from ..seam import SAND_KEYS
+
+    path = Path(path)
+    df = read_table(path)
+    cols = list(df.columns)
+    keys = [c for c in cols if c != "moisture_percent"]
+    if "moisture_percent" not in cols or not keys:
+        raise InputError(
+            f"needs the column moisture_percent and one or more of {', '.join(SAND_KEYS)}",
+            file=path,
+            value=cols,
+        )
+    unknown = [c for c in keys if c not in SAND_KEYS]
+    if unknown:
+        raise InputError(
+            f"not a sand contact setting (one of {', '.join(SAND_KEYS)})",
+            file=path,
+            value=unknown[0],
+        )
+    lines = _data_lines(path)
+    out: dict[float, dict[str, float]] = {}
+    for i, row in enumerate(df.itertuples(index=False)):
+        line = lines[i] if i < len(lines) else None
+        values = dict(zip(cols, row, strict=True))
+        try:
+            mo = float(values.pop("moisture_percent"))
+        except (TypeError, ValueError):
+            raise InputError("moisture is not a number", file=path, line=line) from None
+        if not mo >= 0:
+            raise InputError("moisture must be >= 0", file=path, line=line, value=mo)
+        if mo in out:
+            raise InputError("moisture content given twice", file=path, line=line, value=mo)
+        given = {}
+        for k, v in values.items():
+            if isinstance(v, str) and not v.strip():
+                continue
+            try:
+                x = float(v)
+            except (TypeError, ValueError):
+                raise InputError(f"{k} is not a number", file=path, line=line, value=v) from None
+            if math.isnan(x):  # a blank cell
+                continue
+            if not (0.0 <= x < math.inf):
+                raise InputError(f"{k} must be a finite number >= 0", file=path, line=line, value=x)
+            given[k] = x
+        out[mo] = given
+    return out
+
+
 def _data_lines(path: Path) -> list[int]:
     """1-based line numbers of the data rows (after comments, blank lines and the header)."""
     nums = [
