@@ -33,11 +33,15 @@ import numpy as np
 
 def requests(ds):
     """``(params, {(moisture, mass, point)}, "verify final")`` for every point
-    with sand and an experiment, at the calibration's final parameters."""
+    with sand and an experiment, at the calibration's final parameters (and
+    with its contact law per moisture, ``--sand-contact``)."""
     from sandcal.calibrate.runner import make_params
     from sandcal.calibrate.search import BULK_STEP
+    from sandcal.seam import sand_overrides
 
-    seed = int(json.loads(ds.attrs["settings"]).get("seed", 1))
+    settings = json.loads(ds.attrs["settings"])
+    seed = int(settings.get("seed", 1))
+    contact = {float(k): v for k, v in (settings.get("sand_contact") or {}).items()}
     out = []
     for mo in ds.moisture.values:
         s = ds.sel(moisture=mo)
@@ -57,6 +61,7 @@ def requests(ds):
                     float(ds.t_stall.sel(point=p)),
                     seed,
                     bulk_density=bulk,
+                    sand=sand_overrides(contact.get(float(mo), {})),
                 )
                 out.append((params, {(float(mo), float(m), float(p))}, "verify final"))
     return out

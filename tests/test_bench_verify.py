@@ -23,7 +23,11 @@ def bench():
 
 def test_requests_are_the_searchs_own_runs_at_the_final_parameters(bench):
     sim = StandIn()
-    settings = Settings(bulk_density={0.0: 1550.0, 2.0: 1318.0, 4.0: 1290.0}, calibrate_bulk=True)
+    settings = Settings(
+        bulk_density={0.0: 1550.0, 2.0: 1318.0, 4.0: 1290.0},
+        calibrate_bulk=True,
+        sand_contact={2.0: {"rolling_friction": 0.02}},
+    )
     st, wall = search(make_targets(sim, seed=3), sim, settings=settings)
     ds = assemble(st, wall)
     reqs = bench.requests(ds)
@@ -32,6 +36,7 @@ def test_requests_are_the_searchs_own_runs_at_the_final_parameters(bench):
         ((mo, m, p),) = tags
         assert m > 0
         assert params == st.theta.params(mo, m, p, settings.seed, *settings.run_inputs(mo))
+        assert params.sand == ((("rolling_friction", 0.02),) if mo == 2.0 else ())
     # the moist bulk densities are calibrated, and rounded as the search rounds them
     assert {r[0].bulk_density for r in reqs if next(iter(r[1]))[0] == 2.0} == {
         5.0 * round(st.theta.bulk[2.0] / 5.0)

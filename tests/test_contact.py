@@ -232,3 +232,42 @@ def test_summary_names_the_contact_law_per_moisture():
     (line,) = contact_notes(ds)
     assert "2 %: rolling_friction 0.02, wall_friction 0.2" in line
     assert contact_notes(xr.Dataset(attrs={"settings": "{}"})) == []
+
+
+def test_a_single_run_from_a_calibration_takes_its_contact_law(tmp_path, monkeypatch):
+    """``sandcal simulate`` at a moisture the calibration gave its own contact
+    law runs with it; other moistures, and the empty drum, with the model's."""
+    import sandcal.dem
+    from sandcal.calibrate import calibrate
+    from sandcal.io.calibration import write_calibration
+    from sandcal.single import conditions, simulate_one
+
+    sim = StandIn()
+    pair = {2.0: {"rolling_friction": 0.02, "wall_friction": 0.2}}
+    settings = Settings(bulk_density={0.0: 1550.0, 2.0: 1318.0, 4.0: 1290.0}, sand_contact=pair)
+    path = tmp_path / "calibration.nc"
+    write_calibration(calibrate(make_targets(sim, seed=2), sim, settings=settings), path)
+
+    def at(moisture, mass):
+        return conditions(moisture=moisture, mass=mass, pressure=400.0, calibration=path)
+
+    c = at(2.0, 10.0)
+    assert c.sand == PAIR
+    assert "rolling_friction 0.02, wall_friction 0.2" in c.sources["sand"]
+    assert at(4.0, 10.0).sand == () and at(2.0, 0.0).sand == ()
+    assert c.params().sand == ()  # the settings go into the model, not the params
+
+    seen = {}
+
+    class Capture:
+        def __init__(self, preset, config, workdir, mpi_ranks):
+            seen["config"] = config
+
+        def __call__(self, params):
+            seen["params"] = params
+            return SimResult(status="ok", rpm=1.0)
+
+    monkeypatch.setattr(sandcal.dem, "Simulator", Capture)
+    simulate_one(c, tmp_path / "out", preset="smoke", dump_every=0)
+    assert seen["config"]["sand"] == {"rolling_friction": 0.02, "wall_friction": 0.2}
+    assert seen["params"].sand == ()

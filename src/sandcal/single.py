@@ -51,6 +51,9 @@ class Conditions:
     ced: float
     bulk_density: float = 0.0
     sources: dict = field(default_factory=dict)
+    #: the calibration's own sand contact settings at this moisture
+    #: (``SimParams.sand`` pairs; ``()``: the model's)
+    sand: tuple = ()
 
     def params(self, seed: int = 1) -> SimParams:
         return SimParams(
@@ -113,6 +116,22 @@ def _calibrated_bulk(calibration, moisture: float) -> float | None:
     if not int(row["bulk_density_calibrated"]):
         return None
     return float(row["bulk_density"])
+
+
+def _calibrated_sand(calibration, moisture: float) -> tuple:
+    """The sand contact settings *calibration* ran its runs with sand at
+    *moisture* with (``--sand-contact``; ``SimParams.sand`` pairs), or ``()``."""
+    if calibration is None or not Path(calibration).is_file():
+        return ()
+    from .io.calibration import open_calibration
+    from .seam import sand_overrides
+
+    cal = open_calibration(calibration)
+    table = json.loads(cal.attrs.get("settings", "{}")).get("sand_contact") or {}
+    for mo, values in table.items():
+        if float(mo) == float(moisture):
+            return sand_overrides(values)
+    return ()
 
 
 def _bulk_density(path, moisture: float) -> tuple[float, str]:
@@ -209,6 +228,10 @@ def conditions(
         sources["bulk_density"] = f"calibrated ({Path(calibration)})"
     else:
         rho, sources["bulk_density"] = _bulk_density(bulk_density, moisture)
+    sand = _calibrated_sand(calibration, moisture) if mass > 0 else ()
+    if sand:
+        given = ", ".join(f"{k} {v:g}" for k, v in sand)
+        sources["sand"] = f"{given}: the calibration's contact law at this moisture"
     return Conditions(
         moisture=float(moisture),
         mass=float(mass),
@@ -218,6 +241,7 @@ def conditions(
         ced=float(ced),
         bulk_density=float(rho),
         sources=sources,
+        sand=sand,
     )
 
 
@@ -255,10 +279,13 @@ def simulate_one(
     sand and the impeller, read by OVITO and ParaView), ``image/`` where made,
     ``run.in``, ``log.lammps`` and ``result.json``.
     """
+    from .contact import sand_config
     from .dem import Simulator
     from .dem import config as cf
 
     out = Path(out)
+    if cond.sand:  # the calibration's contact law at this moisture
+        config = sand_config(config, dict(cond.sand))
     if dump_every is None:
         dt, _ = cf.timestep(cf.resolve(preset, config), 1.0)
         dump_every = max(1, round(DUMP_INTERVAL / dt))

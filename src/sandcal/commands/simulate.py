@@ -117,6 +117,8 @@ def show(done, preset: str = "") -> None:
     print(f"  T_stall      {c.t_stall:.5g} N m ({c.sources['t_stall']})")
     print(f"  CED          {c.ced:.5g} J/m^3 ({c.sources['ced']})")
     print(f"  bulk density {c.bulk_density:.5g} kg/m^3 ({c.sources['bulk_density']})")
+    if c.sand:
+        print(f"  sand contact {c.sources['sand']}")
     print(f"run folder: {done.files.get('run_folder')}")
     if not r.ok:
         print(f"the run failed: {r.reason}")
