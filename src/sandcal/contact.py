@@ -80,6 +80,18 @@ class SandVariants:
         return self.base.has_state(state)
 
 
+def lammps_simulator(*, config: dict | None = None, **kwargs) -> SandVariants:
+    """The LAMMPS model ``sandcal.dem.Simulator(config=config, **kwargs)`` in a
+    :class:`SandVariants`, whose variants are the same model with a run's
+    ``[sand]`` settings over *config*."""
+    from .dem import Simulator
+
+    def make(sand: dict | None = None):
+        return Simulator(config=sand_config(config, sand) if sand else config, **kwargs)
+
+    return SandVariants(make(), make)
+
+
 def sand_config(config: dict | None, overrides: dict) -> dict:
     """A model configuration (nested dict of ``sandcal/dem/defaults.toml``
     keys) with ``[sand]`` *overrides* over it; *config* is not changed."""

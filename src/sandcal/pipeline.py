@@ -200,21 +200,15 @@ def simulator(
         from .standin import StandIn
 
         return StandIn()
-    from .contact import SandVariants, sand_config
-    from .dem import Simulator
+    from .contact import lammps_simulator
 
     base = CALIBRATION_CONFIG | ({"steady": {"se_target": se_target}} if se_target > 0 else {})
-    config = model_config(model_config_file, preset, base)
-
-    def make(sand: dict | None = None):
-        return Simulator(
-            preset=preset,
-            config=sand_config(config, sand) if sand else config,
-            mpi_ranks=mpi_ranks,
-            workdir=Path(processed) / "cache" / "dem",
-        )
-
-    return SandVariants(make(), make)
+    return lammps_simulator(
+        preset=preset,
+        config=model_config(model_config_file, preset, base),
+        mpi_ranks=mpi_ranks,
+        workdir=Path(processed) / "cache" / "dem",
+    )
 
 
 def _calibration_inputs(
@@ -286,18 +280,6 @@ def _calibration_inputs(
         sand_contact=contact,
     )
     return sim, kind, targets, settings
-
-
-def _study(labdata):
-    """The study's calibration from *labdata*, or None where its tables are absent."""
-    from .io.labdata import FILES, read_study
-
-    if labdata is None:
-        return None
-    folder = Path(labdata)
-    if not all((folder / FILES[k]).is_file() for k in ("period", "ced", "rpm300_500")):
-        return None
-    return read_study(folder)
 
 
 def calibrate(
@@ -395,7 +377,10 @@ def calibrate(
         fine = replace(settings, max_runs=min(settings.max_runs, fine_runs))
         ds = _multifidelity(processed, sim, targets, fine, coarse_preset, labdata, common, inputs)
     else:
-        ds = run_calibration(targets, sim, settings=settings, study=_study(labdata), **common)
+        from .io.labdata import study_if_present
+
+        study = study_if_present(labdata)
+        ds = run_calibration(targets, sim, settings=settings, study=study, **common)
     opts = {"points": ",".join(f"{p:g}" for p in points), "preset": preset}
     opts |= {"coarse_preset": coarse_preset}
     opts |= {"simulator": kind, "workers": workers, "mpi_ranks": mpi_ranks}
@@ -424,6 +409,7 @@ def _multifidelity(processed, sim, targets, fine, coarse, labdata, common, input
     from .calibrate.result import assemble
     from .errors import InputError
     from .io.calibration import write_calibration
+    from .io.labdata import study_if_present
 
     c_sim, _k, _t, c_settings = _calibration_inputs(
         processed,
@@ -435,7 +421,7 @@ def _multifidelity(processed, sim, targets, fine, coarse, labdata, common, input
     )
     if c_sim.preset == sim.preset:  # the simulator resolves aliases ("report" is "r3mm")
         raise InputError("--coarse-preset must differ from --preset", value=coarse)
-    study = _study(labdata)
+    study = study_if_present(labdata)
     log.info("multi-fidelity: the %s calibration first", coarse)
     st, wall = search(targets, c_sim, settings=c_settings, **common)
     cds = assemble(st, wall, study)

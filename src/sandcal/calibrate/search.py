@@ -406,13 +406,7 @@ class State:
         verified answer, to the parameters its runs at that moisture were made
         at (``verified_at``)."""
         theta = self.verified_at.get(key[0], self.theta) if self.theta_fixed else self.theta
-        target = theta.params(
-            key[0],
-            key[1],
-            key[2],
-            self.settings.seed,
-            *self.settings.run_inputs(key[0]),
-        )
+        target = theta.params(*key, self.settings.seed, *self.settings.run_inputs(key[0]))
         best, drift = None, math.inf
         for r in self.records():
             if key not in r.tags or not r.ok or r.replicate_of:
@@ -468,13 +462,7 @@ class State:
         reqs = []
         for key in sorted(self.active):
             rec, drift = self.best_record(key)
-            params = self.theta.params(
-                key[0],
-                key[1],
-                key[2],
-                self.settings.seed,
-                *self.settings.run_inputs(key[0]),
-            )
+            params = self.theta.params(*key, self.settings.seed, *self.settings.run_inputs(key[0]))
             if self.failed_at(key, params):
                 continue
             if rec is None or (not only_missing and drift > tol):
@@ -493,13 +481,7 @@ class State:
             if key[1] <= 0:  # no sand: the motor formula, exact at any drive
                 continue
             rec, drift = self.best_record(key)
-            params = self.theta.params(
-                key[0],
-                key[1],
-                key[2],
-                self.settings.seed,
-                *self.settings.run_inputs(key[0]),
-            )
+            params = self.theta.params(*key, self.settings.seed, *self.settings.run_inputs(key[0]))
             if (rec is None or drift > 0.0) and not self.failed_at(key, params):
                 reqs.append((params, {key}, "verify final"))
         return reqs

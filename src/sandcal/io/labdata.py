@@ -256,3 +256,14 @@ def read_study(folder="labdata") -> Study:
         rms_difference=round(math.sqrt(float((diff**2).mean())), 1),
         max_abs_difference=float(diff.abs().max()),
     )
+
+
+def study_if_present(labdata) -> Study | None:
+    """The study's calibration from the folder *labdata* (:func:`read_study`),
+    or None where *labdata* is None or its tables are absent."""
+    if labdata is None:
+        return None
+    folder = Path(labdata)
+    if not all((folder / FILES[k]).is_file() for k in ("period", "ced", "rpm300_500")):
+        return None
+    return read_study(folder)
