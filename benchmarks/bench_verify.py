@@ -31,23 +31,31 @@ from pathlib import Path
 import numpy as np
 
 
+def run_bulk(ds, moisture: float) -> float:
+    """The bulk density [kg/m^3] of the calibration's runs at *moisture*: a
+    calibrated one rounded to ``BULK_STEP`` as ``Theta.params`` rounds it."""
+    from sandcal.calibrate.search import BULK_STEP
+
+    s = ds.sel(moisture=moisture)
+    bulk = float(s.bulk_density)
+    if "bulk_density_calibrated" in s and int(s.bulk_density_calibrated):
+        bulk = BULK_STEP * round(bulk / BULK_STEP)
+    return bulk
+
+
 def requests(ds):
     """``(params, {(moisture, mass, point)}, "verify final")`` for every point
     with sand and an experiment, at the calibration's final parameters (and
     with its contact law per moisture, ``--sand-contact``)."""
     from sandcal.calibrate.runner import make_params
-    from sandcal.calibrate.search import BULK_STEP
-    from sandcal.seam import sand_overrides
+    from sandcal.calibrate.settings import calibration_sand
 
-    settings = json.loads(ds.attrs["settings"])
-    seed = int(settings.get("seed", 1))
-    contact = {float(k): v for k, v in (settings.get("sand_contact") or {}).items()}
+    seed = int(json.loads(ds.attrs["settings"]).get("seed", 1))
+    contact = calibration_sand(ds)
     out = []
     for mo in ds.moisture.values:
         s = ds.sel(moisture=mo)
-        bulk = float(s.bulk_density)
-        if "bulk_density_calibrated" in s and int(s.bulk_density_calibrated):
-            bulk = BULK_STEP * round(bulk / BULK_STEP)
+        bulk = run_bulk(ds, mo)
         for m in ds.mass.values:
             for p in ds.point.values:
                 if m <= 0 or not np.isfinite(
@@ -61,7 +69,7 @@ def requests(ds):
                     float(ds.t_stall.sel(point=p)),
                     seed,
                     bulk_density=bulk,
-                    sand=sand_overrides(contact.get(float(mo), {})),
+                    sand=contact.get(float(mo), ()),
                 )
                 out.append((params, {(float(mo), float(m), float(p))}, "verify final"))
     return out

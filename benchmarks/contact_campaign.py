@@ -27,17 +27,14 @@ import math
 from pathlib import Path
 
 import numpy as np
+from bench_verify import run_bulk  # the sibling script (benchmarks/): as its requests round it
 
 
 def baseline_rpm(runs, ds, moisture: float, mass: float, point: float) -> tuple[float, str]:
     """Seed-1 rpm of the baseline run at the calibration's parameters of one
     point, or the table's value (``"table"``) when no such run exists."""
-    from sandcal.calibrate.search import BULK_STEP
-
     s = ds.sel(moisture=moisture)
-    bulk = float(s.bulk_density)
-    if "bulk_density_calibrated" in s and int(s.bulk_density_calibrated):
-        bulk = BULK_STEP * round(bulk / BULK_STEP)
+    bulk = run_bulk(ds, moisture)
     q = runs[
         (abs(runs.period_s - float(ds.period.sel(point=point))) < 1e-5)
         & (abs(runs.t_stall_Nm - float(ds.t_stall.sel(point=point))) < 1e-4)

@@ -3,20 +3,24 @@ calibration's parameters, and the figures are the RMS and max of model -
 experiment over the calibration's points, per moisture and in all."""
 
 import math
+import sys
 
 import numpy as np
 import pandas as pd
 import pytest
 import xarray as xr
 
-from _bench import load_bench, unload
+from _bench import ROOT, load_bench, unload
 
 
 @pytest.fixture(scope="module")
 def bench():
-    mod = load_bench("contact_campaign.py")
-    yield mod
-    unload(mod)
+    with pytest.MonkeyPatch.context() as mp:  # it imports its sibling bench_verify.py
+        mp.syspath_prepend(str(ROOT / "benchmarks"))
+        mod = load_bench("contact_campaign.py")
+        yield mod
+        unload(mod)
+        sys.modules.pop("bench_verify", None)
 
 
 def calibration():

@@ -21,6 +21,7 @@ Each value's source is kept in :attr:`Conditions.sources`. The run itself is
 
 from __future__ import annotations
 
+import functools
 import json
 import logging
 import math
@@ -103,35 +104,15 @@ def _from_calibration(cal, name: str, dim: str, x: float, unit: str) -> tuple[fl
     return float(vals[i]), f"nearest calibrated point {grid[i]:g} {unit} (no usable mapping)"
 
 
-def _calibrated_bulk(calibration, moisture: float) -> float | None:
-    """The bulk density [kg/m^3] that *calibration* calibrated at *moisture*, or None."""
-    if calibration is None or not Path(calibration).is_file():
-        return None
-    from .io.calibration import open_calibration
-
-    cal = open_calibration(calibration)
+def _calibrated_bulk(cal, moisture: float) -> float | None:
+    """The bulk density [kg/m^3] that the calibration *cal* (a Dataset)
+    calibrated at *moisture*, or None."""
     if "bulk_density_calibrated" not in cal or moisture not in cal["moisture"].values:
         return None
     row = cal.sel(moisture=moisture)
     if not int(row["bulk_density_calibrated"]):
         return None
     return float(row["bulk_density"])
-
-
-def _calibrated_sand(calibration, moisture: float) -> tuple:
-    """The sand contact settings *calibration* ran its runs with sand at
-    *moisture* with (``--sand-contact``; ``SimParams.sand`` pairs), or ``()``."""
-    if calibration is None or not Path(calibration).is_file():
-        return ()
-    from .io.calibration import open_calibration
-    from .seam import sand_overrides
-
-    cal = open_calibration(calibration)
-    table = json.loads(cal.attrs.get("settings", "{}")).get("sand_contact") or {}
-    for mo, values in table.items():
-        if float(mo) == float(moisture):
-            return sand_overrides(values)
-    return ()
 
 
 def _bulk_density(path, moisture: float) -> tuple[float, str]:
@@ -200,17 +181,23 @@ def conditions(
     if mass == 0 and ced is None:
         ced, sources["ced"] = 0.0, "no sand (mass 0)"
     missing = [n for n, v in (("period", period), ("t_stall", t_stall), ("ced", ced)) if v is None]
-    if missing:
+    have_cal = calibration is not None and Path(calibration).is_file()
+
+    @functools.cache
+    def opened():  # read once, and only where a value is taken from it
         from .io.calibration import open_calibration
 
+        return open_calibration(calibration)
+
+    if missing:
         flags = ", ".join("--" + n.replace("_", "-") for n in missing)
-        if calibration is None or not Path(calibration).is_file():
+        if not have_cal:
             raise InputError(
                 f"no calibration to take {flags} from: give them by hand or run "
                 "'sandcal calibrate' first",
                 file=calibration,
             )
-        cal = open_calibration(calibration)
+        cal = opened()
         if (period is None or t_stall is None) and pressure is None:
             raise InputError("--pressure is needed to take the drive from the calibration")
         if period is None:
@@ -223,12 +210,16 @@ def conditions(
             ced, sources["ced"] = _from_calibration(cal, "ced", "moisture", moisture, "%")
         for k in missing:
             sources[k] += f" ({Path(calibration)})"
-    rho = _calibrated_bulk(calibration, moisture) if bulk_density is None else None
+    rho = _calibrated_bulk(opened(), moisture) if bulk_density is None and have_cal else None
     if rho is not None:
         sources["bulk_density"] = f"calibrated ({Path(calibration)})"
     else:
         rho, sources["bulk_density"] = _bulk_density(bulk_density, moisture)
-    sand = _calibrated_sand(calibration, moisture) if mass > 0 else ()
+    sand = ()
+    if have_cal and mass > 0:
+        from .calibrate.settings import calibration_sand
+
+        sand = calibration_sand(opened()).get(float(moisture), ())
     if sand:
         given = ", ".join(f"{k} {v:g}" for k, v in sand)
         sources["sand"] = f"{given}: the calibration's contact law at this moisture"

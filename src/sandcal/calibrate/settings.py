@@ -45,6 +45,20 @@ def run_se_target(fraction: float, targets, floor: float, min_se: float = 1.0) -
     return float(fraction) * math.hypot(smallest, floor)
 
 
+def calibration_sand(ds) -> dict[float, tuple]:
+    """The contact law per moisture that the calibration *ds* (a
+    ``calibration.nc`` Dataset) ran with: its ``Settings.sand_contact``, stored
+    as JSON in ``ds.attrs["settings"]``, as moisture [percent] ->
+    ``SimParams.sand`` pairs, the moistures without settings left out."""
+    import json
+
+    from ..seam import sand_overrides
+
+    table = json.loads(ds.attrs.get("settings", "{}")).get("sand_contact") or {}
+    pairs = {float(mo): sand_overrides(values) for mo, values in table.items()}
+    return {mo: sand for mo, sand in sorted(pairs.items()) if sand}
+
+
 def omega(rpm):
     """Shaft speed [rad/s] from *rpm* [1/min]."""
     return rpm * RAD_PER_RPM

@@ -104,12 +104,12 @@ def fidelity_notes(ds: xr.Dataset) -> list[str]:
 def contact_notes(ds: xr.Dataset) -> list[str]:
     """One line naming the sand contact law per moisture, where the
     calibration gave a moisture its own (``Settings.sand_contact``)."""
-    table = json.loads(ds.attrs.get("settings", "{}")).get("sand_contact") or {}
-    parts = []
-    for mo, values in sorted(table.items(), key=lambda kv: float(kv[0])):
-        if values:
-            given = ", ".join(f"{k} {float(v):g}" for k, v in sorted(values.items()))
-            parts.append(f"{float(mo):g} %: {given}")
+    from .settings import calibration_sand
+
+    parts = [
+        f"{mo:g} %: " + ", ".join(f"{k} {v:g}" for k, v in sand)
+        for mo, sand in calibration_sand(ds).items()
+    ]
     if not parts:
         return []
     return ["sand contact law per moisture (the model's elsewhere): " + "; ".join(parts)]

@@ -158,7 +158,7 @@ def read_sand_contact(path) -> dict[float, dict[str, float]]:
         Missing file or column, an unknown column, or a value that is not a
         finite number >= 0 (naming the file, the line and the value).
     """
-    from ..seam import SAND_KEYS
+    from ..seam import SAND_KEYS, sand_overrides
 
     path = Path(path)
     df = read_table(path)
@@ -200,9 +200,10 @@ def read_sand_contact(path) -> dict[float, dict[str, float]]:
                 raise InputError(f"{k} is not a number", file=path, line=line, value=v) from None
             if math.isnan(x):  # a blank cell
                 continue
-            if not (0.0 <= x < math.inf):
-                raise InputError(f"{k} must be a finite number >= 0", file=path, line=line, value=x)
-            given[k] = x
+            try:  # the rule of SimParams.sand
+                given.update(sand_overrides({k: x}))
+            except ValueError as exc:
+                raise InputError(str(exc), file=path, line=line, value=x) from None
         out[mo] = given
     return out
 
