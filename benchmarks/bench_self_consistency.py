@@ -13,7 +13,9 @@ at a known truth: the drive of the measured ``fast`` calibration
 the table's, whose values are the centres of the calibration's prior (so the
 data must move the bulk density 1.2 prior sd; ``--fixed-bulk`` fixes it at
 the truth instead), on a bed seed other than the calibration's, with
-lab-like noise (``sandcal.synth.dem_targets``). The same simulator is then
+lab-like noise (``sandcal.synth.dem_targets``). ``--sand-contact CSV`` (as
+``sandcal calibrate`` takes) gives the campaign a contact law per moisture,
+a known input that the calibration is given too. The same simulator is then
 calibrated against it. Printed: per parameter the truth, the estimate, its
 standard error and the z-score; the worst |z|; the CEDs' relative errors; the
 DEM runs (campaign and calibration) and the wall times. ``--out`` writes the
@@ -38,10 +40,13 @@ BULK_CSV = ROOT / "labdata" / "bulk_density.csv"
 POINTS = (300.0, 400.0, 500.0)
 
 
-def study_truth(ceds: dict, drive_csv=DRIVE_CSV, bulk_csv=BULK_CSV, bulk_factor=1.0):
+def study_truth(
+    ceds: dict, drive_csv=DRIVE_CSV, bulk_csv=BULK_CSV, bulk_factor=1.0, sand: dict | None = None
+):
     """The known answer: the drive per point of *drive_csv* (its no-sand rows),
     *ceds* (moisture [percent] -> J/m^3; 0 % is 0) and the bulk densities of
-    *bulk_csv*, the moist ones times *bulk_factor*."""
+    *bulk_csv*, the moist ones times *bulk_factor*; *sand* the contact law per
+    moisture (``io.labdata.read_sand_contact``), none by default."""
     from sandcal.io.labdata import read_bulk_density
     from sandcal.synth.dem_targets import CampaignTruth
 
@@ -54,6 +59,7 @@ def study_truth(ceds: dict, drive_csv=DRIVE_CSV, bulk_csv=BULK_CSV, bulk_factor=
         t_stall=dict(zip(drive.point_kPa, drive.t_stall_Nm, strict=True)),
         ced={0.0: 0.0, **ceds},
         bulk_density={m: bulk[m] * (bulk_factor if m > 0 else 1.0) for m in moist},
+        sand=sand or {},
     )
 
 
@@ -61,15 +67,18 @@ def run(args) -> dict:
     """Build the campaign, calibrate it, and return the figures."""
     from sandcal.calibrate import STUDY_SELECTION, Settings, calibrate
     from sandcal.calibrate.settings import BED_SCATTER_RPM
-    from sandcal.dem import Simulator
+    from sandcal.contact import lammps_simulator
+    from sandcal.io.labdata import read_sand_contact
     from sandcal.synth.dem_targets import dem_targets, recovery
 
     ceds = dict(zip((2.0, 4.0), args.ced, strict=True))
     factor = 1.0 if args.fixed_bulk else args.bulk_truth_factor
-    truth = study_truth(ceds, bulk_factor=factor)
+    sand = read_sand_contact(args.sand_contact) if args.sand_contact else {}
+    truth = study_truth(ceds, bulk_factor=factor, sand=sand)
     prior = study_truth(ceds).bulk_density  # the table
     work = Path(args.workdir or tempfile.mkdtemp(prefix="sandcal-selfcons-"))
-    sim = Simulator(preset=args.preset, workdir=work / "dem", mpi_ranks=1)
+    # the LAMMPS model, honouring a run's own contact law (as sandcal calibrate's)
+    sim = lammps_simulator(preset=args.preset, workdir=work / "dem", mpi_ranks=1)
     masses = {m: list(STUDY_SELECTION[m]) for m in truth.moistures}
     t0 = time.perf_counter()
     targets = dem_targets(
@@ -91,6 +100,7 @@ def run(args) -> dict:
         max_runs=args.max_runs,
         verify_rounds=args.verify_rounds,
         verify_seeds=args.verify_seeds,
+        sand_contact=sand,
     )
     ds = calibrate(
         targets, sim, masses=masses, cache=work / "runs", workers=args.workers, settings=settings
@@ -104,6 +114,7 @@ def run(args) -> dict:
         "workers": args.workers,
         "bed_seeds": list(args.bed_seeds),
         "noise_seed": args.noise_seed,
+        "sand_contact": {f"{m:g}": law for m, law in sand.items()},
         "parameters": rows.to_dict(orient="records"),
         "worst_abs_z": rec.attrs["worst_abs_z"],
         "ced_relative_error": {
@@ -198,6 +209,14 @@ def main(argv=None) -> int:
         "--fixed-bulk",
         action="store_true",
         help="do not calibrate the bulk density: the calibration gets the true one",
+    )
+    ap.add_argument(
+        "--sand-contact",
+        type=Path,
+        default=None,
+        metavar="CSV",
+        help="a contact law per moisture for the campaign and the calibration, as "
+        "sandcal calibrate --sand-contact takes (default: the model's everywhere)",
     )
     ap.add_argument(
         "--workdir", default=None, help="DEM runs and run cache (default: a temp folder)"

@@ -30,6 +30,21 @@ def test_truth_is_the_measured_fast_drive_and_the_labdata_bulk_densities(bench):
     assert looser.bulk_density == {0.0: bulk[0.0], 2.0: 0.88 * bulk[2.0], 4.0: 0.88 * bulk[4.0]}
 
 
+def test_truth_takes_a_contact_law_per_moisture_from_the_calibrate_table(bench):
+    # the table sandcal calibrate --sand-contact reads, given to the campaign
+    from sandcal.io.labdata import read_sand_contact
+
+    table = read_sand_contact(ROOT / "benchmarks" / "calibrations" / "sand_contact_2pct_pair.csv")
+    truth = bench.study_truth({2.0: 12000.0, 4.0: 21000.0}, sand=table)
+    assert truth.sand == {2.0: {"rolling_friction": 0.02, "wall_friction": 0.2}}
+    assert truth.params(2.0, 10.0, 400.0, 7).sand == (
+        ("rolling_friction", 0.02),
+        ("wall_friction", 0.2),
+    )
+    assert truth.params(4.0, 10.0, 400.0, 7).sand == ()
+    assert bench.study_truth({2.0: 12000.0, 4.0: 21000.0}).sand == {}
+
+
 def test_report_names_every_parameter_the_worst_z_and_the_ced_errors(bench):
     keys = ("parameter", "coordinate", "units", "truth", "estimate", "se", "z", "fixed")
     values = [

@@ -159,3 +159,44 @@ def test_calibration_recovers_a_stand_in_campaign_built_on_other_beds():
     assert r.attrs["worst_abs_z"] < 3.0, r.to_dataframe()
     wet = (r.parameter == "ced") & (r.coordinate > 0)
     assert (r.relative_se.where(wet, drop=True) <= 0.25).all()
+
+
+def test_a_contact_law_per_moisture_goes_to_the_runs_with_sand_only():
+    # the truth's contact law at 2 % reaches every 2 % run with sand (and its
+    # retry), never a dry run; a truth without one reads as before in JSON
+    law = CampaignTruth(
+        **{**TRUTH.__dict__, "sand": {2: {"wall_friction": 0.2, "rolling_friction": 0.02}}}
+    )
+    assert law.sand == {2.0: {"rolling_friction": 0.02, "wall_friction": 0.2}}
+    assert law.params(2.0, 7.5, 300.0, 7).sand == (
+        ("rolling_friction", 0.02),
+        ("wall_friction", 0.2),
+    )
+    assert law.params(2.0, 0.0, 300.0, 7).sand == ()  # no sand, no sand law
+    assert law.params(0.0, 10.0, 300.0, 7).sand == ()
+    failing = Recording(
+        StandIn(), status=lambda p: "failed" if p.dt_scale == 1.0 and p.mass == 7.5 else None
+    )
+    simulate_truth(failing, law, {0.0: (0.0, 10.0), 2.0: (0.0, 7.5)}, bed_seeds=(7,))
+    by_mass = {(p.mass, p.dt_scale): p.sand for p in failing.calls}
+    assert by_mass[(7.5, 1.0)] == by_mass[(7.5, 0.5)] == law.params(2.0, 7.5, 300.0, 7).sand
+    assert by_mass[(10.0, 1.0)] == ()
+    import json
+
+    assert "sand" not in json.loads(TRUTH.as_json())
+    assert json.loads(law.as_json())["sand"] == {
+        "2": {"rolling_friction": 0.02, "wall_friction": 0.2}
+    }
+
+
+@pytest.mark.parametrize(
+    ("sand", "match"),
+    [
+        ({2.0: {"cohesion": 1.0}}, "not a sand contact setting"),
+        ({2.0: {"friction": -0.1}}, "finite number >= 0"),
+        ({6.0: {"friction": 0.3}}, "moistures without a true CED"),
+    ],
+)
+def test_a_bad_contact_law_in_the_truth_is_refused(sand, match):
+    with pytest.raises(ValueError, match=match):
+        CampaignTruth(**{**TRUTH.__dict__, "sand": sand})

@@ -10,7 +10,8 @@ have measured if the rig were that model:
 * the no-sand (mass 0) baselines follow analytically from the drive and the
   bearing friction, ``w_b = w0 / (1 + c w0 / T_stall)``, as in
   :func:`sandcal.standin.make_targets`;
-* every loaded point is the simulator's steady rpm at the truth, the mean over
+* every loaded point is the simulator's steady rpm at the truth (with the
+  truth's contact law at that moisture, when it has one), the mean over
   one run per bed seed, with beds OTHER than the calibration's
   (``Settings.seed`` = 1 and its replicate 2), so the bed-to-bed scatter is part
   of the difference between the campaign and the calibration's model;
@@ -30,12 +31,12 @@ import logging
 import math
 from collections.abc import Iterable, Mapping
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field, replace
 
 import numpy as np
 
 from ..errors import Interrupted
-from ..seam import SimParams, SimResult
+from ..seam import SimParams, SimResult, sand_overrides
 from ..standin import StandIn, _measured, _targets_dataset
 
 log = logging.getLogger(__name__)
@@ -68,12 +69,21 @@ class CampaignTruth:
         Moisture [percent] -> cohesion energy density [J/m^3] (0 at 0 %).
     bulk_density : dict
         Moisture [percent] -> bulk density of the bed [kg/m^3].
+    sand : dict, optional
+        Moisture [percent] -> the sand contact law of its runs with sand, a
+        dict of :data:`~sandcal.seam.SAND_KEYS` over the simulator's settings
+        (as ``Settings.sand_contact``; ``sandcal calibrate --sand-contact``).
+        A moisture not in it keeps the simulator's. It is a known input, not
+        a calibrated parameter: the calibration of such a campaign is given
+        the same table. The simulator must honour ``SimParams.sand``
+        (:func:`sandcal.contact.lammps_simulator`).
     """
 
     period: dict
     t_stall: dict
     ced: dict
     bulk_density: dict
+    sand: dict = field(default_factory=dict)
 
     def __post_init__(self):
         for name in ("period", "t_stall", "ced", "bulk_density"):
@@ -83,6 +93,11 @@ class CampaignTruth:
             raise ValueError("period and t_stall must have the same pressure points")
         if set(self.ced) != set(self.bulk_density):
             raise ValueError("ced and bulk_density must have the same moistures")
+        sand = {float(k): dict(sand_overrides(dict(v))) for k, v in self.sand.items()}
+        unknown = sorted(set(sand) - set(self.ced))
+        if unknown:
+            raise ValueError(f"a contact law for moistures without a true CED: {unknown}")
+        object.__setattr__(self, "sand", {k: v for k, v in sorted(sand.items()) if v})
 
     @property
     def points(self) -> np.ndarray:
@@ -103,11 +118,17 @@ class CampaignTruth:
             t_stall=self.t_stall[float(point)],
             seed=int(seed),
             bulk_density=self.bulk_density[float(moisture)],
+            sand=sand_overrides(self.sand.get(float(moisture), {})) if mass > 0 else (),
         )
 
     def as_json(self) -> str:
-        """The truth as JSON (keys as strings), for a Dataset attribute."""
-        return json.dumps({k: {f"{x:g}": v for x, v in d.items()} for k, d in asdict(self).items()})
+        """The truth as JSON (keys as strings), for a Dataset attribute; the
+        contact law only where it has one (so a truth without one reads as
+        before it existed)."""
+        d = asdict(self)
+        if not d["sand"]:
+            del d["sand"]
+        return json.dumps({k: {f"{x:g}": v for x, v in t.items()} for k, t in d.items()})
 
 
 def friction_of(sim) -> float:
@@ -139,7 +160,7 @@ def _run_once(sim, params: SimParams) -> SimResult:
     res = sim(params)
     if res.status == "failed":
         log.warning("campaign run %s failed (%s); retrying at dt_scale 0.5", params, res.reason)
-        res = sim(SimParams(**{**params.as_dict(), "dt_scale": 0.5 * params.dt_scale}))
+        res = sim(replace(params, dt_scale=0.5 * params.dt_scale))
     if res.interrupted:
         raise Interrupted(f"campaign run {params} was stopped: {res.reason}")
     return res
