@@ -35,21 +35,28 @@ def _bulk_text(s) -> str:
     return f"{b:.0f} (input)"
 
 
+#: The relative standard error a moist CED should reach (issue 9's goal):
+#: above it the summary says the CED is only loosely identified.
+CED_RSE_GOAL = 0.25
+
+
 def identification_notes(ds: xr.Dataset) -> list[str]:
-    """In words, per moisture: a CED the data cannot identify, and the data that would."""
+    """In words, per moisture: a CED the data cannot identify, and the data that would.
+
+    Three cases, each moist CED at most one note:
+
+    * at its lower bound (0) with a one-sided 95 % upper limit (``ced_upper_95``);
+    * inside the search range, but within one standard error of 0 (relative
+      standard error >= 1): not identified;
+    * a relative standard error above :data:`CED_RSE_GOAL`: identified only loosely.
+    """
     notes = []
-    if "ced_upper_95" not in ds:
-        return notes
+    settings = json.loads(ds.attrs.get("settings", "{}"))
     for m in ds["moisture"].values:
-        s = ds.sel(moisture=m)
-        up = float(s.ced_upper_95)
-        if not math.isfinite(up):
+        if m <= 0:
             continue
+        s = ds.sel(moisture=m)
         cal = "bulk_density_calibrated" in s and int(s.bulk_density_calibrated)
-        if up >= 0.99 * float(json.loads(ds.attrs.get("settings", "{}")).get("ced_max", math.inf)):
-            bound = "the points do not bound it within the search range"
-        else:
-            bound = f"below {up:.0f} J/m^3 at 95 % (one-sided)"
         why = (
             "the points at this moisture cannot tell cohesion from a looser bed: "
             "a measured bulk density of this sand (your labdata/bulk_density.csv with "
@@ -58,9 +65,26 @@ def identification_notes(ds: xr.Dataset) -> list[str]:
             else "the model's rpm does not respond to the CED at these points: "
             "points at more masses between free running and stall would"
         )
-        notes.append(
-            f"CED at {m:g} % is not identified: consistent with 0, {bound}; {why} identify it."
-        )
+        up = float(s.ced_upper_95) if "ced_upper_95" in s else math.nan
+        ced, se = float(s.ced), float(s.ced_se)
+        if math.isfinite(up):
+            if up >= 0.99 * float(settings.get("ced_max", math.inf)):
+                bound = "the points do not bound it within the search range"
+            else:
+                bound = f"below {up:.0f} J/m^3 at 95 % (one-sided)"
+            notes.append(
+                f"CED at {m:g} % is not identified: consistent with 0, {bound}; {why} identify it."
+            )
+        elif ced > 0 and math.isfinite(se) and se >= ced:
+            notes.append(
+                f"CED at {m:g} % is not identified: {ced:.0f} ± {se:.0f} J/m^3 is within one "
+                f"standard error of 0 (relative standard error {se / ced:.0%}); {why} identify it."
+            )
+        elif ced > 0 and math.isfinite(se) and se > CED_RSE_GOAL * ced:
+            notes.append(
+                f"CED at {m:g} % is identified only loosely: relative standard error "
+                f"{se / ced:.0%} (the aim is {CED_RSE_GOAL:.0%} or less); {why} narrow it."
+            )
     return notes
 
 
