@@ -15,6 +15,10 @@ verified value and the experiment; then the RMS and max of model - experiment
 over the table's points with the table's values and with the verified ones
 (the no-sand points are exact by construction and kept).
 
+``--cached-only`` verifies only the points whose run at the final parameters
+the cache already holds, with no new run: the figure of a verification round
+cut short, over those points.
+
 ``--model-config FILE`` runs the same parameters under other DEM model settings
 (a TOML over the preset's, as ``sandcal calibrate --model-config`` takes), e.g.
 another rolling friction: how a contact-model change moves every point before
@@ -90,17 +94,26 @@ def run(
     workers: int = 1,
     calibration: Path | None = None,
     model_config: Path | None = None,
+    cached_only: bool = False,
 ) -> dict:
+    """The verification: every point with sand run at the final parameters.
+    With *cached_only*, only the points whose run the cache holds (no new run);
+    the figures are then over those points (and the no-sand ones) alone."""
     import xarray as xr
 
-    from sandcal.calibrate.runner import RunCache, Runner
+    from sandcal.calibrate.runner import RunCache, Runner, run_key
 
     ds = xr.load_dataset(calibration or processed / "calibration.nc")
     sim = simulator(ds, processed, model_config)
     preset = sim.preset
-    runner = Runner(sim, RunCache(processed / "cache" / "runs"), workers=workers, max_runs=10**6)
+    cache = RunCache(processed / "cache" / "runs")
+    runner = Runner(sim, cache, workers=workers, max_runs=10**6)
+    reqs = requests(ds)
+    if cached_only:
+        ident = sim.identity()
+        reqs = [r for r in reqs if run_key(r[0], ident) in cache]
     rows = []
-    for rec in runner.run(requests(ds), desc="verify at the final parameters"):
+    for rec in runner.run(reqs, desc="verify at the final parameters"):
         (mo, m, p) = sorted(rec.tags)[0]
         sel = dict(moisture=mo, mass=m, point=p)
         rows.append(
@@ -119,6 +132,8 @@ def run(
     diff_t = ds.difference.values
     keep = np.isfinite(diff_t)
     diff_v = diff_t.copy()
+    if cached_only:  # the points with sand not verified are left out of both figures
+        diff_v[:, ds.mass.values > 0, :] = np.nan
     for r in rows:
         i = int(np.where(ds.moisture.values == r["moisture"])[0][0])
         j = int(np.where(ds.mass.values == r["mass_kg"])[0][0])
@@ -132,8 +147,9 @@ def run(
     return {
         "preset": preset,
         "points": rows,
-        "table": fig(diff_t),
+        "table": fig(np.where(np.isfinite(diff_v), diff_t, np.nan) if cached_only else diff_t),
         "verified": fig(diff_v),
+        "cached_only": bool(cached_only),
         "new_runs": int(runner.n_new),
         "simulation_wall_s": float(runner.wall_s),
     }
@@ -171,6 +187,8 @@ def show(res: dict) -> str:
         lines.append(
             f"model - experiment, {name:8}: RMS {rms:6.1f} rpm, max {mx:6.1f} rpm, {n} points"
         )
+    if res.get("cached_only"):
+        lines.append("(--cached-only: both figures over the verified points and the no-sand ones)")
     lines.append(
         f"{res['new_runs']} new runs ({res['preset']}), simulation wall time "
         f"{res['simulation_wall_s'] / 60:.1f} min"
@@ -194,10 +212,16 @@ def main(argv=None) -> int:
     )
     ap.add_argument("--out", default=None, type=Path)
     ap.add_argument("--dry-run", action="store_true", help="only say which runs are cached")
+    ap.add_argument(
+        "--cached-only",
+        action="store_true",
+        help="verify only the points whose run at the final parameters the cache holds "
+        "(no new run), e.g. of a verification round cut short; the figures cover those points",
+    )
     args = ap.parse_args(argv)
     if args.dry_run:
         return dry(args.processed, args.calibration, args.model_config)
-    res = run(args.processed, args.workers, args.calibration, args.model_config)
+    res = run(args.processed, args.workers, args.calibration, args.model_config, args.cached_only)
     print(show(res))
     if args.out:
         args.out.write_text(json.dumps(res, indent=1))

@@ -3,6 +3,7 @@ that the search itself would ask for (so they share its run cache)."""
 
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from _bench import load_bench, unload
@@ -63,3 +64,35 @@ def test_model_config_runs_the_same_parameters_under_other_contact_settings(benc
     assert {k: v for k, v in plain.cfg.items() if k != "sand"} == {
         k: v for k, v in other.cfg.items() if k != "sand"
     }
+
+
+def test_cached_only_verifies_the_cached_points_and_runs_nothing(bench, tmp_path, monkeypatch):
+    """``--cached-only`` (a verification round cut short): the points whose run
+    at the final parameters is in the cache, no new run, and both figures over
+    those points and the no-sand ones."""
+    from sandcal.calibrate.runner import RunCache, Runner
+    from sandcal.io.calibration import write_calibration
+
+    class Preset(StandIn):
+        preset = "standin"
+
+    sim = Preset()
+    st, wall = search(make_targets(sim, seed=3), sim, settings=Settings())
+    ds = assemble(st, wall)
+    processed = tmp_path / "processed"
+    processed.mkdir()
+    write_calibration(ds, processed / "calibration.nc")
+    monkeypatch.setattr(bench, "simulator", lambda ds, processed, model_config=None: sim)
+    cache = RunCache(processed / "cache" / "runs")
+    done = list(Runner(sim, cache).run(bench.requests(ds)[:5], desc="a round cut short"))
+    assert len(done) == 5
+    res = bench.run(processed, cached_only=True)
+    assert res["new_runs"] == 0 and res["cached_only"]
+    assert len(res["points"]) == 5
+    assert {(r["moisture"], r["mass_kg"], r["point_kPa"]) for r in res["points"]} == {
+        sorted(r.tags)[0] for r in done
+    }
+    n_no_sand = int(np.isfinite(ds.difference.sel(mass=0.0).values).sum())
+    assert res["verified"][2] == res["table"][2] == 5 + n_no_sand
+    full = bench.run(processed)  # without the option every point runs
+    assert len(full["points"]) == 27 and full["new_runs"] == 27 - 5
