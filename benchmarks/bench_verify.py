@@ -79,6 +79,14 @@ def requests(ds):
     return out
 
 
+def cached(reqs, ident: dict, cache) -> list:
+    """The requests of *reqs* whose run the run cache *cache* holds for a
+    simulator of identity *ident*."""
+    from sandcal.calibrate.runner import run_key
+
+    return [r for r in reqs if run_key(r[0], ident) in cache]
+
+
 def simulator(ds, processed: Path, model_config: Path | None = None):
     """The calibration's own simulator (its preset), with the settings of
     *model_config* over the preset's when given: the same parameters under
@@ -101,17 +109,14 @@ def run(
     the figures are then over those points (and the no-sand ones) alone."""
     import xarray as xr
 
-    from sandcal.calibrate.runner import RunCache, Runner, run_key
+    from sandcal.calibrate.runner import RunCache, Runner
 
     ds = xr.load_dataset(calibration or processed / "calibration.nc")
     sim = simulator(ds, processed, model_config)
     preset = sim.preset
     cache = RunCache(processed / "cache" / "runs")
     runner = Runner(sim, cache, workers=workers, max_runs=10**6)
-    reqs = requests(ds)
-    if cached_only:
-        ident = sim.identity()
-        reqs = [r for r in reqs if run_key(r[0], ident) in cache]
+    reqs = cached(requests(ds), sim.identity(), cache) if cached_only else requests(ds)
     rows = []
     for rec in runner.run(reqs, desc="verify at the final parameters"):
         (mo, m, p) = sorted(rec.tags)[0]
@@ -159,13 +164,12 @@ def dry(processed: Path, calibration: Path | None, model_config: Path | None = N
     """Print which verification runs are in the cache already."""
     import xarray as xr
 
-    from sandcal.calibrate.runner import RunCache, run_key
+    from sandcal.calibrate.runner import RunCache
 
     ds = xr.load_dataset(calibration or processed / "calibration.nc")
     ident = simulator(ds, processed, model_config).identity()
-    cache = RunCache(processed / "cache" / "runs")
     reqs = requests(ds)
-    hits = [sorted(t)[0] for p, t, _ in reqs if run_key(p, ident) in cache]
+    hits = [sorted(t)[0] for _, t, _ in cached(reqs, ident, RunCache(processed / "cache" / "runs"))]
     print(f"{len(hits)} of {len(reqs)} verification runs cached: {hits}")
     return 0
 

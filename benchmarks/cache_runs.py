@@ -20,6 +20,7 @@ from pathlib import Path
 
 import pandas as pd
 
+#: SimParams field -> column
 COLUMNS = {
     "mass": "mass_kg",
     "ced": "ced_J_m3",
@@ -29,6 +30,16 @@ COLUMNS = {
     "seed": "seed",
     "dt_scale": "dt_scale",
 }
+#: result field -> column
+RESULTS = {
+    "status": "status",
+    "rpm": "rpm",
+    "rpm_se": "rpm_se",
+    "sand_torque": "sand_torque_Nm",
+    "steady": "steady",
+    "wall_s": "wall_s",
+}
+HEADER = ["finished_utc", "key", *COLUMNS.values(), "sand", *RESULTS.values()]
 
 
 def rows(cache: Path) -> pd.DataFrame:
@@ -41,32 +52,13 @@ def rows(cache: Path) -> pd.DataFrame:
             row = {"finished_utc": e["created"], "key": e["key"][:16]}
             row |= {col: p.get(name) for name, col in COLUMNS.items()}
             row["sand"] = ";".join(f"{k}={v:g}" for k, v in p.get("sand", ()))
-            row |= {
-                "status": r["status"],
-                "rpm": r.get("rpm"),
-                "rpm_se": r.get("rpm_se"),
-                "sand_torque_Nm": r.get("sand_torque"),
-                "steady": r.get("steady"),
-                "wall_s": r.get("wall_s"),
-            }
+            if "status" not in r:  # every entry's result has one
+                raise KeyError("status")
+            row |= {col: r.get(name) for name, col in RESULTS.items()}
         except (ValueError, KeyError, TypeError) as exc:
             raise ValueError(f"{f}: not a run-cache entry ({exc})") from None
         out.append(row)
-    df = pd.DataFrame(
-        out,
-        columns=[
-            "finished_utc",
-            "key",
-            *COLUMNS.values(),
-            "sand",
-            "status",
-            "rpm",
-            "rpm_se",
-            "sand_torque_Nm",
-            "steady",
-            "wall_s",
-        ],
-    )
+    df = pd.DataFrame(out, columns=HEADER)
     return df.sort_values(["finished_utc", "key"], kind="stable").reset_index(drop=True)
 
 
