@@ -23,7 +23,7 @@ import logging
 import os
 import shlex
 from collections.abc import Sequence
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from pathlib import Path
 
 from .fit import FREE_K, MIN_POINTS, R2_MIN
@@ -368,14 +368,15 @@ def calibrate(
     common = dict(points=list(points), moistures=moistures, masses=masses, workers=workers)
     common |= dict(cache=processed / "cache" / "runs", client=client)
     if coarse_preset is not None:
-        from .errors import InputError
+        from . import fidelity
 
-        if kind != "dem":
-            raise InputError(
-                "a multi-fidelity calibration (--coarse-preset) needs the DEM simulator", value=kind
-            )
-        fine = replace(settings, max_runs=min(settings.max_runs, fine_runs))
-        ds = _multifidelity(processed, sim, targets, fine, coarse_preset, labdata, common, inputs)
+        kw = dict(points=common["points"], moistures=moistures, **inputs)
+        c_sim, c_set, fine = fidelity.inputs(
+            processed, kind, sim, settings, coarse_preset, fine_runs, **kw
+        )
+        ds = fidelity.calibrate(
+            processed, sim, targets, fine, coarse_preset, c_sim, c_set, labdata, common
+        )
     else:
         from .io.labdata import study_if_present
 
@@ -400,47 +401,6 @@ def calibrate(
     return out
 
 
-def _multifidelity(processed, sim, targets, fine, coarse, labdata, common, inputs):
-    """The coarse search (written as ``calibration_<coarse>.nc``), then the fine
-    correction with the settings *fine*
-    (:func:`sandcal.calibrate.multifidelity.multifidelity`)."""
-    from .calibrate.calibration import search
-    from .calibrate.multifidelity import multifidelity
-    from .calibrate.result import assemble
-    from .errors import InputError
-    from .io.calibration import write_calibration
-    from .io.labdata import study_if_present
-
-    c_sim, _k, _t, c_settings = _calibration_inputs(
-        processed,
-        "dem",
-        points=common["points"],
-        moistures=common["moistures"],
-        preset=coarse,
-        **inputs,
-    )
-    if c_sim.preset == sim.preset:  # the simulator resolves aliases ("report" is "r3mm")
-        raise InputError("--coarse-preset must differ from --preset", value=coarse)
-    study = study_if_present(labdata)
-    log.info("multi-fidelity: the %s calibration first", coarse)
-    st, wall = search(targets, c_sim, settings=c_settings, **common)
-    cds = assemble(st, wall, study)
-    cds.attrs["command"] = (
-        f"sandcal calibrate --preset {coarse} (the coarse half of a multi-fidelity calibration)"
-    )
-    write_calibration(cds, processed / f"calibration_{coarse}.nc")
-    return multifidelity(
-        st,
-        sim,
-        cache=common["cache"],
-        workers=common["workers"],
-        client=common["client"],
-        settings=fine,
-        study=study,
-        coarse_wall_s=wall,
-    )
-
-
 def calibration_plan(
     processed: PathLike = "processed",
     sim="dem",
@@ -448,18 +408,42 @@ def calibration_plan(
     points: Sequence[float] = (300.0, 400.0, 500.0),
     moistures: Sequence[float] | None = None,
     masses=None,
+    coarse_preset: str | None = None,
+    fine_runs: int = 15,
     **options,
 ) -> list[dict]:
     """The dry run of :func:`calibrate`, with its arguments (``trendlines``,
     ``preset``, ``mpi_ranks``, ``max_runs``, ``t_stall_guess``, ``seed``,
-    ``bulk_density``): the simulations it would start with and their estimated
-    cost (:func:`sandcal.calibrate.plan`). Runs nothing."""
+    ``bulk_density``, ...): the simulations it would start with and their
+    estimated cost (:func:`sandcal.calibrate.plan`; with *coarse_preset*, the
+    coarse calibration's and then the fine runs',
+    :func:`sandcal.calibrate.dryrun.plan_multifidelity`). Runs nothing."""
     from .calibrate import plan
 
     processed = Path(processed)
-    sim, _kind, targets, settings = _calibration_inputs(
+    sim, kind, targets, settings = _calibration_inputs(
         processed, sim, points=points, moistures=moistures, **options
     )
+    if coarse_preset is not None:
+        from . import fidelity
+
+        options.pop("preset", None)
+        kw = dict(points=list(points), moistures=moistures, **options)
+        c_sim, c_set, fine = fidelity.inputs(
+            processed, kind, sim, settings, coarse_preset, fine_runs, **kw
+        )
+        return fidelity.plan(
+            processed,
+            sim,
+            targets,
+            fine,
+            coarse_preset,
+            c_sim,
+            c_set,
+            points=kw["points"],
+            moistures=moistures,
+            masses=masses,
+        )
     return plan(
         targets,
         sim,

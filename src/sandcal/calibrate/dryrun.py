@@ -4,7 +4,7 @@ and the table ``sandcal calibrate --dry-run`` prints."""
 from __future__ import annotations
 
 from .runner import RunCache, make_params, run_key
-from .search import plan_phases, solve
+from .search import Theta, plan_phases, solve
 from .settings import Settings
 from .targets import select_targets
 
@@ -50,6 +50,132 @@ def plan(
             row["cached"] = row["exact"] and run_key(row["params"], ident) in cache
             rows.append(row)
     rows += _verification_rows(problem, theta, sim, settings)
+    return rows
+
+
+def plan_multifidelity(
+    targets,
+    sim,
+    coarse_sim,
+    *,
+    points=None,
+    moistures=None,
+    masses=None,
+    cache=None,
+    settings: Settings,
+    coarse_settings: Settings,
+    coarse_calibration=None,
+):
+    """The dry run of a multi-fidelity calibration
+    (:func:`sandcal.calibrate.multifidelity.multifidelity`): the coarse
+    calibration's simulations, then the fine ones of *sim*.
+
+    The coarse rows are :func:`plan` of *coarse_sim*, or, where the coarse
+    calibration has finished before (*coarse_calibration*, its
+    ``calibration_<coarse>.nc``), its own simulations, each cached or not by
+    its key: a finished coarse calibration replays from the cache at no cost.
+    The fine rows are one run per moisture and mass at the middle point
+    (:func:`~sandcal.calibrate.multifidelity.correction_points`): at the
+    coarse answer where it is known (exact rows, cached or not), else
+    estimates at the starting drive; then estimated "fine check" rows up to
+    the fine budget ``settings.max_runs`` (``--fine-runs``), the most a
+    calibration runs. Every row names its preset (``row["preset"]``), and the
+    fine rows carry the budget (``row["fine_budget"]``)."""
+    from .multifidelity import correction_points
+
+    if not isinstance(cache, RunCache):
+        cache = RunCache(cache)
+    c_name = coarse_sim.identity().get("preset", "coarse")
+    f_name = sim.identity().get("preset", "fine")
+    if coarse_calibration is not None:
+        rows = _replay_rows(coarse_calibration, cache, coarse_sim)
+        theta = theta_of(coarse_calibration)
+    else:
+        rows = plan(
+            targets,
+            coarse_sim,
+            points=points,
+            moistures=moistures,
+            masses=masses,
+            cache=cache,
+            settings=coarse_settings,
+        )
+        theta = None
+    for r in rows:
+        r["phase"], r["preset"] = f"{c_name}: {r['phase']}", c_name
+    problem = select_targets(targets, points, moistures, masses, min_se=settings.min_target_se)
+    start = solve(problem, None, {}, problem.base, {}, settings, None, set())
+    ident = sim.identity()
+    fine = []
+    for key in correction_points(problem):
+        row = _row(f"{f_name}: fine correction", key, settings.seed, start, sim, settings)
+        if theta is not None:  # at the coarse answer, as the calibration runs it
+            row["params"] = theta.params(*key, settings.seed, *settings.run_inputs(key[0]))
+            row["cost_s"] = float(sim.estimate_cost(row["params"]))
+            row["exact"] = True
+            row["cached"] = run_key(row["params"], ident) in cache
+        fine.append(row)
+    keys = [(r["moisture"], r["mass"], r["point"]) for r in fine]
+    n_checks = max(0, settings.max_runs - sum(not r["cached"] for r in fine)) if keys else 0
+    for i in range(n_checks):  # the drifted points are not known before the runs
+        key = keys[i % len(keys)]
+        fine.append(_row(f"{f_name}: fine check", key, settings.seed, start, sim, settings))
+    for r in fine:
+        r["preset"], r["fine_budget"] = f_name, settings.max_runs
+    return rows + fine
+
+
+def theta_of(cal) -> Theta:
+    """The answer of a calibration Dataset (``calibration.nc``) as a
+    :class:`~sandcal.calibrate.search.Theta`: the drive per point, the CED per
+    moisture and the calibrated bulk densities."""
+    pts = [float(p) for p in cal["point"].values]
+    moist = [float(m) for m in cal["moisture"].values]
+    bulk = {}
+    if "bulk_density_calibrated" in cal:
+        for m, on, v in zip(
+            moist, cal["bulk_density_calibrated"].values, cal["bulk_density"].values, strict=True
+        ):
+            if int(on):
+                bulk[m] = float(v)
+    return Theta(
+        t_stall=dict(zip(pts, map(float, cal["t_stall"].values), strict=True)),
+        period=dict(zip(pts, map(float, cal["period"].values), strict=True)),
+        ced=dict(zip(moist, map(float, cal["ced"].values), strict=True)),
+        bulk=bulk,
+    )
+
+
+def _replay_rows(cal, cache: RunCache, sim) -> list[dict]:
+    """One row per simulation of the finished calibration *cal*: cached where
+    the cache holds its key (then it costs nothing), else *sim*'s estimate."""
+    rows = []
+    for i, key in enumerate(cal["sim_key"].values):
+        tag = str(cal["sim_targets"].values[i]).split(";")[0]  # "moisture:mass:point"
+        moisture, _m, point = (float(x) for x in tag.split(":")) if tag else (0.0, 0.0, 0.0)
+        v = {n: float(cal[f"sim_{n}"].values[i]) for n in ("mass", "ced", "period", "t_stall")}
+        prm = make_params(
+            v["mass"],
+            v["ced"],
+            v["period"],
+            v["t_stall"],
+            int(cal["sim_seed"].values[i]),
+            float(cal["sim_dt_scale"].values[i]),
+            bulk_density=float(cal["sim_bulk_density"].values[i]),
+        )
+        cached = str(key) in cache
+        rows.append(
+            {
+                "phase": "replay",
+                "moisture": moisture,
+                "mass": v["mass"],
+                "point": point,
+                "params": prm,
+                "exact": True,
+                "cached": cached,
+                "cost_s": 0.0 if cached else float(sim.estimate_cost(prm)),
+            }
+        )
     return rows
 
 
@@ -117,4 +243,13 @@ def plan_table(rows: list[dict], workers: int = 1) -> str:
         f"({total / 3600:.2f} h) at {workers} worker(s): "
         f"{total / max(workers, 1) / 3600:.2f} h wall"
     )
+    for name in dict.fromkeys(r["preset"] for r in rows if "preset" in r):
+        sub = [r for r in rows if r.get("preset") == name]
+        cost = sum(r["cost_s"] for r in sub if not r["cached"])
+        budget = next((r["fine_budget"] for r in sub if "fine_budget" in r), None)
+        cap = f", at most {budget} new (--fine-runs)" if budget is not None else ""
+        lines.append(
+            f"  {name}: {len(sub)} simulations ({sum(r['cached'] for r in sub)} cached{cap}), "
+            f"estimated {cost:.0f} s ({cost / 3600:.2f} h) at 1 worker"
+        )
     return "\n".join(lines)

@@ -214,7 +214,13 @@ def run(args) -> int:
         sand_contact=args.sand_contact,
     )
     if args.dry_run:
-        rows = pipeline.calibration_plan(args.processed, args.simulator, **kw)
+        rows = pipeline.calibration_plan(
+            args.processed,
+            args.simulator,
+            coarse_preset=args.coarse_preset,
+            fine_runs=args.fine_runs,
+            **kw,
+        )
         print(plan_table(rows, args.workers))
         return 0
     client = None
