@@ -132,3 +132,27 @@ def test_cli_dry_run_plans_the_fine_runs_at_the_finished_fast_answer(standin_cli
     # the stand-in has no presets: refused, as the calibration itself refuses it
     assert main([*argv, "--coarse-preset", "fast", "--dry-run"]) == 2
     assert "needs the DEM simulator" in capsys.readouterr().err
+
+
+def test_a_budget_below_the_corrections_plans_only_what_it_runs(targets, finished, tmp_path):
+    ds, cache, _st = finished
+    kw = dict(coarse_settings=Settings(), coarse_calibration=ds)
+    _c, fine = _split(
+        plan_multifidelity(targets, FINE, COARSE, cache=cache, settings=Settings(max_runs=4), **kw)
+    )
+    # the first 4 corrections not in the cache (one may be, from the test above)
+    assert sum(not r["cached"] for r in fine) == 4
+    assert all(r["phase"].endswith("correction") for r in fine)
+    _c, none = _split(
+        plan_multifidelity(targets, FINE, COARSE, cache=cache, settings=Settings(max_runs=0), **kw)
+    )
+    # --fine-runs 0 runs no new fine run: only the cached ones are planned
+    assert all(r["cached"] for r in none)
+    assert len(none) == sum(r["cached"] for r in fine)
+
+
+def test_negative_fine_runs_is_exit_2(standin_cli, capsys):
+    _processed, argv = standin_cli
+    assert main([*argv, "--fine-runs", "-1", "--dry-run"]) == 2
+    err = capsys.readouterr().err
+    assert "--fine-runs must be at least 0" in err and "Traceback" not in err

@@ -79,8 +79,10 @@ def plan_multifidelity(
     coarse answer where it is known (exact rows, cached or not), else
     estimates at the starting drive; then estimated "fine check" rows up to
     the fine budget ``settings.max_runs`` (``--fine-runs``), the most a
-    calibration runs. Every row names its preset (``row["preset"]``), and the
-    fine rows carry the budget (``row["fine_budget"]``)."""
+    calibration runs (a budget below the corrections runs the first ones, as
+    the runner does; cached runs do not count). Every row names its preset
+    (``row["preset"]``), and the fine rows carry the budget
+    (``row["fine_budget"]``)."""
     from .multifidelity import correction_points
 
     if not isinstance(cache, RunCache):
@@ -116,7 +118,9 @@ def plan_multifidelity(
             row["cached"] = run_key(row["params"], ident) in cache
         fine.append(row)
     keys = [(r["moisture"], r["mass"], r["point"]) for r in fine]
-    n_checks = max(0, settings.max_runs - sum(not r["cached"] for r in fine)) if keys else 0
+    new = [r for r in fine if not r["cached"]][: max(0, settings.max_runs)]  # the runner's cut
+    fine = [r for r in fine if r["cached"] or any(r is n for n in new)]
+    n_checks = max(0, settings.max_runs - len(new)) if keys else 0
     for i in range(n_checks):  # the drifted points are not known before the runs
         key = keys[i % len(keys)]
         fine.append(_row(f"{f_name}: fine check", key, settings.seed, start, sim, settings))

@@ -186,6 +186,8 @@ def run(args) -> int:
 
     if args.workers < 1:
         raise InputError("--workers must be at least 1", value=args.workers)
+    if args.fine_runs < 0:
+        raise InputError("--fine-runs must be at least 0", value=args.fine_runs)
     if args.verify_seeds < 1:
         raise InputError("--verify-seeds must be at least 1", value=args.verify_seeds)
     if not 0 <= args.precision <= 1:
