@@ -7,6 +7,8 @@ The coarse and the fine model are two analytic stand-ins (as in
 calibration that would make it.
 """
 
+from dataclasses import asdict, dataclass
+
 import pytest
 
 from sandcal.calibrate import Settings, plan, plan_table
@@ -156,3 +158,46 @@ def test_negative_fine_runs_is_exit_2(standin_cli, capsys):
     assert main([*argv, "--fine-runs", "-1", "--dry-run"]) == 2
     err = capsys.readouterr().err
     assert "--fine-runs must be at least 0" in err and "Traceback" not in err
+
+
+@dataclass(frozen=True)
+class _PresetStandIn(StandIn):
+    """A stand-in that answers to a preset name, as the LAMMPS simulator does:
+    ``r3mm`` is the fine model, any other the coarse one."""
+
+    preset: str = "fast"
+
+
+def _simulator(kind="dem", processed="processed", *, preset="fast", **_kw):
+    base = FINE if preset == "r3mm" else COARSE
+    return _PresetStandIn(**{**asdict(base), "preset": preset})
+
+
+def test_after_a_multifidelity_calibration_the_dry_run_finds_every_run_cached(
+    standin_cli, monkeypatch, capsys
+):
+    """``sandcal calibrate --preset r3mm --coarse-preset fast`` through the
+    pipeline (its simulators stand-ins with preset names), then the same
+    command with ``--dry-run``: the coarse calibration replays and every fine
+    correction is found in the cache, so the plan costs nothing."""
+    import sandcal.pipeline
+
+    monkeypatch.setattr(sandcal.pipeline, "simulator", _simulator)
+    processed, argv = standin_cli
+    mf = [*argv[:3], "--simulator", "dem", "--preset", "r3mm", "--coarse-preset", "fast"]
+    mf += ["--verify-rounds", "0", "--no-figures", "--labdata", str(processed / "none")]
+    assert main(mf) == 0
+    assert (processed / "calibration_fast.nc").exists() and (processed / "calibration.nc").exists()
+    capsys.readouterr()
+    assert main([*mf, "--dry-run"]) == 0
+    out = capsys.readouterr().out
+    corr = [ln for ln in out.splitlines() if ln.startswith("r3mm: fine correction")]
+    assert len(corr) == 9 and all(ln.endswith("cached") for ln in corr)
+    fast = [ln for ln in out.splitlines() if ln.startswith("fast: replay")]
+    assert fast and all(ln.endswith("cached") for ln in fast)
+    # the budget buys new runs only: a rerun may go on with that many more checks
+    assert f"r3mm: {9 + BUDGET} simulations (9 cached, at most {BUDGET} new" in out
+    checks = [ln for ln in out.splitlines() if ln.startswith("r3mm: fine check")]
+    assert len(checks) == BUDGET and all(ln.endswith("estimate") for ln in checks)
+    # they are planned at the coarse answer's drive (the corrections'), not the starting guess
+    assert {ln.split()[7] for ln in checks} <= {ln.split()[7] for ln in corr}

@@ -80,7 +80,9 @@ def plan_multifidelity(
     estimates at the starting drive; then estimated "fine check" rows up to
     the fine budget ``settings.max_runs`` (``--fine-runs``), the most a
     calibration runs (a budget below the corrections runs the first ones, as
-    the runner does; cached runs do not count). Every row names its preset
+    the runner does; cached runs do not count, so after a finished
+    multi-fidelity calibration its checks are planned again: a rerun replays
+    them and may go on with up to that many more). Every row names its preset
     (``row["preset"]``), and the fine rows carry the budget
     (``row["fine_budget"]``)."""
     from .multifidelity import correction_points
@@ -123,7 +125,11 @@ def plan_multifidelity(
     n_checks = max(0, settings.max_runs - len(new)) if keys else 0
     for i in range(n_checks):  # the drifted points are not known before the runs
         key = keys[i % len(keys)]
-        fine.append(_row(f"{f_name}: fine check", key, settings.seed, start, sim, settings))
+        row = _row(f"{f_name}: fine check", key, settings.seed, start, sim, settings)
+        if theta is not None:  # near the coarse answer, where the checks go
+            row["params"] = theta.params(*key, settings.seed, *settings.run_inputs(key[0]))
+            row["cost_s"] = float(sim.estimate_cost(row["params"]))
+        fine.append(row)
     for r in fine:
         r["preset"], r["fine_budget"] = f_name, settings.max_runs
     return rows + fine
