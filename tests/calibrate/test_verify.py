@@ -410,3 +410,40 @@ def test_a_verified_answers_reduced_chi2_is_that_of_its_table(targets):
                 z2.append(((float(at.model_rpm) - float(at.experiment_rpm)) / err) ** 2)
         # one parameter (the CED; the bulk density is fixed here)
         assert chi[f"{m}"] == pytest.approx(sum(z2) / (len(z2) - 1), rel=1e-9)
+
+
+@pytest.mark.parametrize("rerun", [True, False])
+def test_a_run_set_refused_for_its_drive_is_run_again_at_the_current_one(targets, rerun):
+    """Round 1's moist runs are 40 rpm fast, so the search's own complete run
+    sets fit the moist stages far better; with a drive tolerance too tight for
+    :func:`combine` to take them as they stand (``combine_tol`` 1e-4), round 2
+    runs each set's bed (CED, bulk density) at the current drive
+    (``Settings.rerun_sets``) instead of the refitted optimum, and says so."""
+    from sandcal.calibrate import summary
+
+    a, b = _calls_after(targets, 0), _calls_after(targets, 1)
+    sim = _ShiftedRounds(SIM, a, b, moist=40.0, dry=1.0)
+    settings = Settings(
+        verify_rounds=2, max_runs=300, tol_sigma=0.05, combine_tol=1e-4, rerun_sets=rerun
+    )
+    ds = calibrate(targets, sim, settings=settings)
+    reruns = json.loads(ds.attrs["verify_set_reruns"])
+    chi2 = json.loads(ds.attrs["verify_stage_chi2"])
+    assert len(chi2) == 2
+    early = {(c.ced, c.bulk_density) for c in sim.calls[:a] if c.mass > 0 and c.ced > 0}
+    round2 = [c for c in sim.calls[b:] if c.mass > 0 and c.ced > 0]
+    assert round2  # round 2 ran the moist points
+    beds2 = {(c.ced, c.bulk_density) for c in round2}
+    if not rerun:
+        assert reruns == {} and not beds2 & early
+        return
+    assert reruns == {"2": [2], "4": [2]}
+    # each moist bed of round 2 is a bed of the search's own runs, at round 2's drive
+    assert beds2 <= early and len(beds2) == 2
+    r2_periods = {c.period for c in sim.calls[b:] if c.mass > 0}
+    assert {c.period for c in round2} <= r2_periods
+    assert not {c.period for c in round2} & {c.period for c in sim.calls[:a] if c.ced > 0}
+    # the reran beds fit, unshifted: each moist stage's chi-square falls from round 1's
+    for m in ("2", "4"):
+        assert chi2[1][m] < chi2[0][m] / 10
+    assert "the 2 % bed in round 2, the 4 % bed in round 2" in summary(ds)

@@ -160,13 +160,20 @@ def verify(st: State, runner: Runner) -> None:
     the failed step as often as not: step 16 of ``docs/calibration.md``).
     A backtrack that fits worse again halves the step again.
 
+    A moist stage that a complete set of the search's own runs fits clearly
+    better than every round so far, but at a drive too far from the current
+    one for :func:`combine` to take it, has that set's bed run again at the
+    current drive in the next round (:func:`rerun_sets`,
+    ``Settings.rerun_sets``): where the response jumps the refitted surrogate
+    is the worse guide, and the runs that fitted are the better one.
+
     After two or more rounds each moisture may take its CED and bulk density
     from the round whose runs fit it best, where the rounds' drives agree at
     its points (:func:`combine`), or from a complete set of the search's own
     runs of that stage at one bed (:func:`run_sets`); ``st.verified_at`` then
     holds, per moisture, the parameters its table runs were made at."""
     rounds = []  # (theta, moved, surrogate, DEM noise) of each verification round
-    chi2, by_stage, backtracks = [], [], []
+    chi2, by_stage, backtracks, reruns, tried = [], [], [], {}, set()
     for k in range(st.settings.verify_rounds):
         reqs = st.unverified()
         if not reqs or not runner.can_run([r[0] for r in reqs]):
@@ -186,9 +193,6 @@ def verify(st: State, runner: Runner) -> None:
         chi2.append(sum(by_stage[-1].values()))
         best = chi2.index(min(chi2))
         backtrack = best != len(chi2) - 1 and st.settings.backtrack_step > 0
-        if moved <= st.settings.tol_sigma * st.sigma and not backtrack:
-            log.info("verify: converged (the refit moves no point by more than %.1f rpm)", moved)
-            break
         if backtrack and k + 1 < st.settings.verify_rounds:
             step = st.settings.backtrack_step
             st.theta = blend(rounds[best][0], theta_v, step)
@@ -204,6 +208,14 @@ def verify(st: State, runner: Runner) -> None:
                 best + 1,
                 len(rounds),
             )
+        changed = []
+        if k + 1 < st.settings.verify_rounds and st.settings.rerun_sets:
+            changed = rerun_sets(st, [r[0] for r in rounds], by_stage, tried)
+            for m in changed:
+                reruns.setdefault(m, []).append(len(rounds) + 1)
+        if moved <= st.settings.tol_sigma * st.sigma and not backtrack and not changed:
+            log.info("verify: converged (the refit moves no point by more than %.1f rpm)", moved)
+            break
     if not rounds:
         return
     best = len(rounds) - 1
@@ -251,6 +263,9 @@ def verify(st: State, runner: Runner) -> None:
     st.verify_stage_chi2 = [dict(c) for c in by_stage]
     st.verify_combine_drift = drift
     st.verify_backtracks = [b for b in backtracks if b <= len(rounds)]
+    st.verify_set_reruns = {
+        m: [r for r in rs if r <= len(rounds)] for m, rs in reruns.items() if min(rs) <= len(rounds)
+    }
     tol = st.settings.tol_sigma * st.sigma
     if moved > tol:
         log.warning(
@@ -259,6 +274,58 @@ def verify(st: State, runner: Runner) -> None:
             moved,
             tol,
         )
+
+
+def rerun_sets(st: State, rounds: list, by_stage: list, tried: set | None = None) -> list[float]:
+    """Before a further verification round: for each moist stage whose best
+    complete run set of the search (:func:`run_sets`) beats every round so far
+    (*rounds*, their parameters; *by_stage*, their chi-square per stage) by
+    the likelihood-ratio margin (:func:`set_margin`), but whose drive differs
+    from the current one (``st.theta``, the next round's) by more than
+    :func:`combine` allows, put that set's CED and bulk density into
+    ``st.theta``, so that the next round runs its bed at the current drive.
+    A bed is run again once: *tried* holds ``(moisture, ced, bulk)`` of those
+    already chosen (and is added to). Returns the moistures so changed."""
+    tried = set() if tried is None else tried
+    if st.S is None or not rounds or st.settings.combine_tol <= 0:
+        return []
+    tol = st.settings.combine_tol * st.sigma
+    sets = run_sets(st, rounds)
+    out = []
+    for m in sorted({k[0] for k in st.active})[1:]:
+        best = min((c.get(m, math.inf) for c in by_stage), default=math.inf)
+        cands = [
+            (chi[m] + set_margin(st.settings, m), th, lab) for th, lab, chi in sets if m in chi
+        ]
+        cands = [c for c in cands if c[0] < best and _bed(m, c[1]) not in tried]
+        if not cands:
+            continue
+        score, th, label = min(cands, key=lambda c: c[0])
+        gap = _drive_gap(st, m, th, st.theta)
+        if gap <= tol:  # combine can take the set as it stands
+            continue
+        bulk = dict(st.theta.bulk)
+        bulk.pop(m, None)
+        bulk.update({m: th.bulk[m]} if m in th.bulk else {})
+        st.theta = replace(st.theta, ced={**st.theta.ced, m: th.ced[m]}, bulk=bulk)
+        tried.add(_bed(m, th))
+        out.append(m)
+        log.info(
+            "verify: the runs of %s fit the %g %% stage better than every round (chi-square "
+            "%.1f with the margin, against %.1f) at a drive %.1f rpm away: the next round runs "
+            "that bed at the current drive",
+            label,
+            m,
+            score,
+            best,
+            gap,
+        )
+    return out
+
+
+def _bed(moisture: float, theta: Theta) -> tuple:
+    """A moist stage's bed in *theta*: ``(moisture, CED, bulk density or None)``."""
+    return moisture, theta.ced.get(moisture), theta.bulk.get(moisture)
 
 
 def blend(a: Theta, b: Theta, step: float) -> Theta:

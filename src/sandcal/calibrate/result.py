@@ -308,6 +308,9 @@ def _attrs(st: State, diff, recs, at_bound, chi, fits, wall_s, study) -> dict:
         "verify_round": int(st.verify_round),
         "verify_chi2": json.dumps([float(c) for c in st.verify_chi2]),
         "verify_backtracks": json.dumps([int(k) for k in st.verify_backtracks]),
+        "verify_set_reruns": json.dumps(
+            {f"{m:g}": [int(r) for r in rs] for m, rs in st.verify_set_reruns.items()}
+        ),
         "verify_stage_rounds": json.dumps({f"{m:g}": int(r) for m, r in st.verify_stages.items()}),
         "verify_stage_chi2": json.dumps(
             [{f"{m:g}": float(c) for m, c in sorted(d.items())} for d in st.verify_stage_chi2]

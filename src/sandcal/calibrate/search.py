@@ -337,6 +337,7 @@ class State:
     verify_round: int = 0  # the verification round whose parameters are the answer (1, 2, ...)
     verify_chi2: list = field(default_factory=list)  # each round's chi-square of its runs
     verify_backtracks: list = field(default_factory=list)  # the rounds that were backtracks
+    verify_set_reruns: dict = field(default_factory=dict)  # moisture -> rounds that reran a set
     # verification: the parameters each moisture's table runs were made at (a
     # per-stage choice of rounds, calibration.combine), its round, each round's
     # chi-square per moisture, and the largest drive difference among them [1/min]

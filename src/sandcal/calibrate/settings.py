@@ -162,6 +162,12 @@ class Settings:
         points to this fraction of the DEM noise in every predicted rpm
         (:func:`~sandcal.calibrate.calibration.combine`). 0: the answer is
         one round.
+    rerun_sets : bool
+        Before a further verification round, a moist stage whose complete run
+        set of the search fits it clearly better than every round, but at a
+        drive ``combine_tol`` does not allow, has that set's bed run at the
+        current drive (:func:`~sandcal.calibrate.calibration.rerun_sets`).
+        False: every round at the refitted optimum (or the backtrack).
     verify_seeds : int
         In the verification rounds, run each point the surrogate puts in
         contact (``seed_band``) on this many bed seeds (``seed``, ``seed`` + 1,
@@ -212,6 +218,7 @@ class Settings:
     verify_rounds: int = 0
     backtrack_step: float = 0.5
     combine_tol: float = 0.25
+    rerun_sets: bool = True
     verify_seeds: int = 1
     seed_band: tuple = (0.2, 0.9)
     sand_contact: dict = field(default_factory=dict)

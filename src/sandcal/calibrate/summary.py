@@ -222,6 +222,16 @@ def summary(ds: xr.Dataset) -> str:
                     + how
                     + ")"
                 )
+        reruns = json.loads(a.get("verify_set_reruns", "{}"))
+        if reruns:
+            lines.append(
+                "rerun at the current drive (a complete set of the search's own runs fitted "
+                "the stage better than every round so far, at a drive too far away to combine): "
+                + ", ".join(
+                    f"the {m} % bed in round " + ", ".join(str(r) for r in rs)
+                    for m, rs in sorted(reruns.items(), key=lambda x: float(x[0]))
+                )
+            )
         if "model_beds" in ds:
             beds = ds["model_beds"].values
             multi = beds[np.isfinite(beds) & (beds > 1)]
