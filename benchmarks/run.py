@@ -30,6 +30,8 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
+#: RESULTS.json key of the machine the results were measured on
+MACHINE_KEY = "_machine"
 
 _NUM = r"([-+]?\d[\d,_]*(?:\.\d+)?(?:[eE][-+]?\d+)?)\s*([kKMG]?)"
 _SCALE = {"": 1.0, "k": 1e3, "K": 1e3, "M": 1e6, "G": 1e9}
@@ -414,9 +416,10 @@ DEFAULT_NOTE = (
 )
 
 
-def results_md(outcomes: list[Outcome], *, note: str = DEFAULT_NOTE) -> str:
-    """RESULTS.md: the table, the machine, and each benchmark's own output."""
-    mach = machine()
+def results_md(outcomes: list[Outcome], *, note: str = DEFAULT_NOTE, mach=None) -> str:
+    """RESULTS.md: the table, the machine (*mach*, default this one), and each
+    benchmark's own output."""
+    mach = mach or machine()
     whens = sorted(o.when for o in outcomes if o.when)
     if not whens:
         span = "(no time recorded)"
@@ -453,7 +456,9 @@ def results_md(outcomes: list[Outcome], *, note: str = DEFAULT_NOTE) -> str:
     return "\n".join(parts)
 
 
-def save_outcomes(outcomes: list[Outcome], path: Path) -> None:
+def save_outcomes(outcomes: list[Outcome], path: Path, mach=None) -> None:
+    """RESULTS.json: every outcome, and under ``_machine`` the machine they
+    were measured on (*mach*, default this one)."""
     data = {
         o.bench.name: {
             "status": o.status,
@@ -467,9 +472,25 @@ def save_outcomes(outcomes: list[Outcome], path: Path) -> None:
         }
         for o in outcomes
     }
+    data[MACHINE_KEY] = mach or machine()
     tmp = path.with_name(f".{path.name}.tmp")
     tmp.write_text(json.dumps(data, indent=1))
     os.replace(tmp, path)
+
+
+def load_machine(store: Path, md: Path | None = None) -> dict | None:
+    """The machine the stored results were measured on: RESULTS.json's
+    ``_machine``, else (a store written before it kept one) the "Machine"
+    list of the RESULTS.md *md* written with them, else None."""
+    if store.is_file():
+        got = json.loads(store.read_text()).get(MACHINE_KEY)
+        if got:
+            return dict(got)
+    if md is None or not md.is_file():
+        return None
+    lines = md.read_text().split("## Machine", 1)[-1].split("\n## ", 1)[0].splitlines()
+    items = [ln[2:].split(": ", 1) for ln in lines if ln.startswith("- ") and ": " in ln]
+    return {k: v for k, v in items} or None
 
 
 def load_outcomes(path: Path) -> dict[str, Outcome]:
@@ -531,7 +552,8 @@ def main(argv=None) -> int:
         if not outcomes:
             print(f"no {out.with_suffix('.json')} to rewrite from", file=sys.stderr)
             return 2
-        out.write_text(results_md(outcomes, note=args.note or DEFAULT_NOTE))
+        mach = load_machine(out.with_suffix(".json"), out)
+        out.write_text(results_md(outcomes, note=args.note or DEFAULT_NOTE, mach=mach))
         print(table(rows(outcomes)))
         print(f"\nwrote {out}")
         return 0

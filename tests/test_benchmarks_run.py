@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import pytest
@@ -127,3 +128,25 @@ def test_stages_figures_are_read(run):
     )
     got = values(run, "stages", out)
     assert sorted(got.values()) == [1.23, 11.2]
+
+
+def test_rewrite_keeps_the_machine_the_results_were_measured_on(run, tmp_path):
+    """``--rewrite`` (a new note, nothing run) writes the machine of the
+    measurement, not the one it runs on: from RESULTS.json's ``_machine``, or,
+    for a store written before it kept one, from the old RESULTS.md."""
+    ingest = next(b for b in run.BENCHES if b.name == "ingest")
+    first = run.Outcome(ingest, "ok", INGEST_OUT, 3.0, values(run, "ingest", INGEST_OUT))
+    then = {"CPU": "Imaginary 9000", "CPU count": "2 (usable by this process: 2)"}
+    store, md = tmp_path / "RESULTS.json", tmp_path / "RESULTS.md"
+    run.save_outcomes([first], store, mach=then)
+    assert run.main(["--rewrite", "--output", str(md), "--note", "a new note"]) == 0
+    text = md.read_text()
+    assert "- CPU: Imaginary 9000" in text and "a new note" in text
+    # a store without the machine: the old RESULTS.md's list is kept
+    data = json.loads(store.read_text())
+    del data[run.MACHINE_KEY]
+    store.write_text(json.dumps(data))
+    assert run.load_machine(store, md) == then
+    assert run.main(["--rewrite", "--output", str(md), "--note", "again"]) == 0
+    assert "- CPU: Imaginary 9000" in md.read_text()
+    assert run.load_outcomes(store).keys() == {"ingest"}
