@@ -91,6 +91,7 @@ def run(args) -> dict:
         baseline_spread=args.baseline_spread,
         noise_seed=args.noise_seed,
         workers=args.workers,
+        cache=work / "campaign",  # a stopped benchmark goes on with the same --workdir
     )
     t1 = time.perf_counter()
     settings = Settings(
@@ -219,7 +220,10 @@ def main(argv=None) -> int:
         "sandcal calibrate --sand-contact takes (default: the model's everywhere)",
     )
     ap.add_argument(
-        "--workdir", default=None, help="DEM runs and run cache (default: a temp folder)"
+        "--workdir",
+        default=None,
+        help="DEM runs and run caches (default: a temp folder); the same folder again "
+        "resumes a benchmark that was stopped",
     )
     args = ap.parse_args(argv)
     out = run(args)

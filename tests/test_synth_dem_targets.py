@@ -38,6 +38,9 @@ class Recording:
     def friction(self):
         return self.sim.friction
 
+    def identity(self):
+        return self.sim.identity()
+
     def __call__(self, p):
         self.calls.append(p)
         if self.status is not None and self.status(p):
@@ -95,6 +98,27 @@ def test_failed_run_is_retried_at_half_step_then_left_out():
     stopped = Recording(StandIn(), status=lambda p: "interrupted")
     with pytest.raises(Interrupted):
         simulate_truth(stopped, TRUTH, {0.0: (0.0, 10.0)})
+
+
+def test_a_campaign_with_a_run_cache_goes_on_where_it_was_stopped(tmp_path):
+    """A campaign stopped at its fourth run keeps its first three in the
+    cache; the same campaign again runs only the rest, and gives what one
+    uninterrupted campaign gives."""
+    masses = {0.0: (0.0, 10.0), 2.0: (0.0, 7.5)}
+    stopper = Recording(StandIn())
+    stopper.status = lambda p: "interrupted" if len(stopper.calls) > 3 else None
+    with pytest.raises(Interrupted):
+        simulate_truth(stopper, TRUTH, masses, bed_seeds=(7, 8), cache=tmp_path / "campaign")
+    again = Recording(StandIn())
+    rpm = simulate_truth(again, TRUTH, masses, bed_seeds=(7, 8), cache=tmp_path / "campaign")
+    assert len(again.calls) == rpm.attrs["n_runs"] - 3
+    assert not set(again.calls) & set(stopper.calls[:3])
+    whole = simulate_truth(Recording(StandIn()), TRUTH, masses, bed_seeds=(7, 8))
+    xr.testing.assert_identical(rpm, whole)
+    # a third time, everything is in the cache
+    third = Recording(StandIn())
+    dem_targets(third, TRUTH, masses, bed_seeds=(7, 8), cache=tmp_path / "campaign")
+    assert third.calls == []
 
 
 def test_friction_of_the_lammps_model_comes_from_its_config():

@@ -154,9 +154,22 @@ def no_sand_rpm(truth: CampaignTruth, friction: float) -> np.ndarray:
     )
 
 
-def _run_once(sim, params: SimParams) -> SimResult:
+def _run_once(sim, params: SimParams, cache=None) -> SimResult:
     """One run; a failed one is retried once at half the time step, as the
-    calibration does. An interrupted run stops the campaign."""
+    calibration does. An interrupted run stops the campaign. With *cache* (a
+    :class:`~sandcal.calibrate.runner.RunCache`) a finished run is kept there
+    under its key (:func:`~sandcal.calibrate.runner.run_key`) and not run again."""
+    if cache is not None:
+        from ..calibrate.runner import run_key
+
+        ident = sim.identity()
+        key = run_key(params, ident)
+        got = cache.get(key)
+        if got is not None:
+            return got
+        res = _run_once(sim, params)
+        cache.put(key, params, ident, res)
+        return res
     res = sim(params)
     if res.status == "failed":
         log.warning("campaign run %s failed (%s); retrying at dt_scale 0.5", params, res.reason)
@@ -174,6 +187,7 @@ def simulate_truth(
     bed_seeds: Iterable[int] = (7,),
     workers: int = 1,
     friction: float | None = None,
+    cache=None,
 ):
     """The simulator's steady rpm at the truth, per bed seed.
 
@@ -190,6 +204,11 @@ def simulate_truth(
         may be one of :data:`CALIBRATION_SEEDS`.
     workers : int
         Runs side by side (threads; each LAMMPS run is its own subprocess).
+    cache : path or RunCache, optional
+        Where the campaign's runs are kept (``sandcal.calibrate.runner.RunCache``),
+        so that a campaign stopped part way goes on where it stopped; none by
+        default. Use a folder of its own: the campaign's runs are not the
+        calibration's.
     friction : float, optional
         Bearing friction ``c`` [N m s] for the no-sand line; default
         :func:`friction_of` *sim*.
@@ -229,8 +248,12 @@ def simulate_truth(
                 jobs += [
                     ((i, j, k, s), truth.params(x, m, p, seed)) for s, seed in enumerate(seeds)
                 ]
+    if cache is not None:
+        from ..calibrate.runner import RunCache
+
+        cache = cache if isinstance(cache, RunCache) else RunCache(cache)
     with ThreadPoolExecutor(max_workers=max(1, int(workers))) as pool:
-        results = list(pool.map(lambda job: _run_once(sim, job[1]), jobs))
+        results = list(pool.map(lambda job: _run_once(sim, job[1], cache), jobs))
     for (idx, prm), res in zip(jobs, results, strict=True):
         if res.ok:
             rpm[idx] = max(float(res.rpm), 0.0)
@@ -263,12 +286,13 @@ def dem_targets(
     workers: int = 1,
     friction: float | None = None,
     model_rpm=None,
+    cache=None,
 ):
     """Calibration targets measured on the simulator itself at a known truth.
 
     Parameters
     ----------
-    sim, truth, masses, bed_seeds, workers, friction
+    sim, truth, masses, bed_seeds, workers, friction, cache
         As for :func:`simulate_truth`.
     runs : int
         Runs (days) of the campaign per moisture.
@@ -291,7 +315,13 @@ def dem_targets(
     """
     if model_rpm is None:
         model_rpm = simulate_truth(
-            sim, truth, masses, bed_seeds=bed_seeds, workers=workers, friction=friction
+            sim,
+            truth,
+            masses,
+            bed_seeds=bed_seeds,
+            workers=workers,
+            friction=friction,
+            cache=cache,
         )
     true = model_rpm.mean("bed_seed").values  # mean over the runs' rpm
     ref = no_sand_rpm(truth, friction_of(sim) if friction is None else friction)
