@@ -110,26 +110,29 @@ def plan_multifidelity(
     problem = select_targets(targets, points, moistures, masses, min_se=settings.min_target_se)
     start = solve(problem, None, {}, problem.base, {}, settings, None, set())
     ident = sim.identity()
-    fine = []
-    for key in correction_points(problem):
-        row = _row(f"{f_name}: fine correction", key, settings.seed, start, sim, settings)
-        if theta is not None:  # at the coarse answer, as the calibration runs it
+
+    def fine_row(phase, key):
+        """A fine run at *key*: at the coarse answer where it is known (where
+        the calibration runs its corrections and checks), else at the start."""
+        row = _row(f"{f_name}: {phase}", key, settings.seed, start, sim, settings)
+        if theta is not None:
             row["params"] = theta.params(*key, settings.seed, *settings.run_inputs(key[0]))
             row["cost_s"] = float(sim.estimate_cost(row["params"]))
+        return row
+
+    keys = correction_points(problem)
+    fine, n_new = [], 0
+    for key in keys:
+        row = fine_row("fine correction", key)
+        if theta is not None:  # exact: the calibration's own first fine runs
             row["exact"] = True
             row["cached"] = run_key(row["params"], ident) in cache
-        fine.append(row)
-    keys = [(r["moisture"], r["mass"], r["point"]) for r in fine]
-    new = [r for r in fine if not r["cached"]][: max(0, settings.max_runs)]  # the runner's cut
-    fine = [r for r in fine if r["cached"] or any(r is n for n in new)]
-    n_checks = max(0, settings.max_runs - len(new)) if keys else 0
+        if row["cached"] or n_new < settings.max_runs:  # the runner's cut at the budget
+            fine.append(row)
+            n_new += not row["cached"]
+    n_checks = max(0, settings.max_runs - n_new) if keys else 0
     for i in range(n_checks):  # the drifted points are not known before the runs
-        key = keys[i % len(keys)]
-        row = _row(f"{f_name}: fine check", key, settings.seed, start, sim, settings)
-        if theta is not None:  # near the coarse answer, where the checks go
-            row["params"] = theta.params(*key, settings.seed, *settings.run_inputs(key[0]))
-            row["cost_s"] = float(sim.estimate_cost(row["params"]))
-        fine.append(row)
+        fine.append(fine_row("fine check", keys[i % len(keys)]))
     for r in fine:
         r["preset"], r["fine_budget"] = f_name, settings.max_runs
     return rows + fine
