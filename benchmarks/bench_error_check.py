@@ -19,6 +19,9 @@ its known truth:
   the surrogate's own prediction, ``--surrogate-rpm`` (the prequential error
   of ``bench_surrogate.py``: 14-19 rpm for dry and 2 % runs, 42 for a new bed).
 
+``boot+prequential`` takes that error from the replayed path itself, per moisture
+(``bench_surrogate.prequential``, a robust scale of its misses).
+
 Printed: per parameter truth, estimate and each se with its z-score, and the
 worst |z| of each. The check must be given the benchmark's arguments where they
 were not its defaults (``--ced``, ``--bulk-truth-factor``, ``--verify-rounds``,
@@ -75,16 +78,24 @@ def flat(theta) -> dict:
     return out
 
 
-def bootstrap(st, draws: int, surrogate_rpm: float, seed: int = 1) -> dict:
-    """Standard deviation of each parameter over *draws* solves on redrawn targets."""
+def bootstrap(st, draws: int, surrogate_rpm, seed: int = 1) -> dict:
+    """Standard deviation of each parameter over *draws* solves on redrawn targets.
+
+    *surrogate_rpm*: the surrogate's prediction error added to each point with
+    sand [1/min], one number or a dict by moisture."""
     from sandcal.calibrate.search import solve
 
     y, ybase, sig = st.weights()
+    s_of = surrogate_rpm if isinstance(surrogate_rpm, dict) else {}
     rng = np.random.default_rng(seed)
     got = []
     for _ in range(draws):
         ys = {
-            k: v + rng.normal() * math.hypot(sig[k], surrogate_rpm if k[1] > 0 else 0.0)
+            k: v
+            + rng.normal()
+            * math.hypot(
+                sig[k], s_of.get(k[0], surrogate_rpm if not s_of else 0.0) if k[1] > 0 else 0.0
+            )
             for k, v in y.items()
         }
         yb = {p: v + rng.normal() * st.problem.base_se[p] for p, v in ybase.items()}
@@ -93,6 +104,28 @@ def bootstrap(st, draws: int, surrogate_rpm: float, seed: int = 1) -> dict:
         )
         got.append(flat(th))
     return {k: float(np.std([g[k] for g in got], ddof=1)) for k in got[0]}
+
+
+def prequential_rpm(st, runs_dir: Path) -> dict:
+    """The surrogate's prequential prediction error on the replayed path, per
+    moisture with sand [1/min]: 1.4826 times the median |prediction - run| of
+    ``bench_surrogate.prequential`` (a robust scale: one early extrapolation
+    can miss by 400 rpm)."""
+    import json
+
+    import bench_surrogate
+
+    created = {}
+    for f in runs_dir.glob("*.json"):
+        d = json.loads(f.read_text())
+        created[d["key"]] = np.datetime64(d["created"].replace("+00:00", ""))
+    recs = [r for r in st.records() if r.cached and r.key in created and r.tags]
+    rows = bench_surrogate.prequential(recs, created, st.problem, st.settings.t_stall_guess)
+    out = {}
+    for mo in sorted({r[0] for r in rows}):
+        d = [abs(pr - y) for (m, _, _, y, pr, _) in rows if m == mo]
+        out[mo] = 1.4826 * float(np.median(d))
+    return out
 
 
 def main(argv=None) -> int:
@@ -114,6 +147,12 @@ def main(argv=None) -> int:
     cols = {"linear": {k: lin[k if k[0] != "bulk" else ("bulk", k[1])] for k in est}}
     for s in sorted(set([0.0, *args.surrogate_rpm])):
         cols[f"boot+S{s:g}" if s else "boot"] = bootstrap(st, args.draws, s)
+    pre = prequential_rpm(st, Path(args.workdir) / "runs")
+    print(
+        "prequential surrogate error (robust, per moisture): "
+        + ", ".join(f"{m:g} %: {v:.1f} rpm" for m, v in pre.items())
+    )
+    cols["boot+prequential"] = bootstrap(st, args.draws, pre)
     head = f"{'parameter':<12}{'truth':>10}{'estimate':>10}"
     print(head + "".join(f"{c:>22}" for c in cols))
     worst = {c: 0.0 for c in cols}

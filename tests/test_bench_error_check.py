@@ -50,3 +50,17 @@ def test_bootstrap_spread_grows_with_the_surrogate_error(bench, state):
     for k in quiet:
         if k[0] == "ced":
             assert loud[k] > 2 * quiet[k] > 0
+
+
+def test_bootstrap_takes_the_surrogate_error_per_moisture(bench, state):
+    # an error at one moisture only: its CED spreads, every other parameter gets the
+    # same draws as without it (the stages share only the drive, which the dry and
+    # no-sand points set)
+    moist = sorted(k[1] for k in bench.flat(state.theta) if k[0] == "ced")
+    assert len(moist) >= 2
+    quiet = bench.bootstrap(state, draws=12, surrogate_rpm=0.0)
+    one = bench.bootstrap(state, draws=12, surrogate_rpm={moist[0]: 40.0})
+    assert one[("ced", moist[0])] > 2 * quiet[("ced", moist[0])]
+    for k in quiet:
+        if k != ("ced", moist[0]):
+            assert one[k] == pytest.approx(quiet[k], rel=1e-9, abs=1e-12)
