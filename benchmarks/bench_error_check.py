@@ -20,7 +20,8 @@ its known truth:
   of ``bench_surrogate.py``: 14-19 rpm for dry and 2 % runs, 42 for a new bed).
 
 ``boot+prequential`` takes that error from the replayed path itself, per moisture
-(``bench_surrogate.prequential``, a robust scale of its misses).
+(``uncertainty.prequential_error``, a robust scale of its misses): what
+``sandcal calibrate --error-draws N`` does (``uncertainty.honest_errors``).
 
 Printed: per parameter truth, estimate and each se with its z-score, and the
 worst |z| of each. The check must be given the benchmark's arguments where they
@@ -34,8 +35,6 @@ import argparse
 import math
 import sys
 from pathlib import Path
-
-import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
@@ -78,56 +77,6 @@ def flat(theta) -> dict:
     return out
 
 
-def bootstrap(st, draws: int, surrogate_rpm, seed: int = 1) -> dict:
-    """Standard deviation of each parameter over *draws* solves on redrawn targets.
-
-    *surrogate_rpm*: the surrogate's prediction error added to each point with
-    sand [1/min], one number or a dict by moisture."""
-    from sandcal.calibrate.search import solve
-
-    y, ybase, sig = st.weights()
-    s_of = surrogate_rpm if isinstance(surrogate_rpm, dict) else {}
-    rng = np.random.default_rng(seed)
-    got = []
-    for _ in range(draws):
-        ys = {
-            k: v
-            + rng.normal()
-            * math.hypot(
-                sig[k], s_of.get(k[0], surrogate_rpm if not s_of else 0.0) if k[1] > 0 else 0.0
-            )
-            for k, v in y.items()
-        }
-        yb = {p: v + rng.normal() * st.problem.base_se[p] for p, v in ybase.items()}
-        th = solve(
-            st.problem, st.S, ys, yb, sig, st.settings, st.theta, st.wet_open, ced_hi=st.ced_limit()
-        )
-        got.append(flat(th))
-    return {k: float(np.std([g[k] for g in got], ddof=1)) for k in got[0]}
-
-
-def prequential_rpm(st, runs_dir: Path) -> dict:
-    """The surrogate's prequential prediction error on the replayed path, per
-    moisture with sand [1/min]: 1.4826 times the median |prediction - run| of
-    ``bench_surrogate.prequential`` (a robust scale: one early extrapolation
-    can miss by 400 rpm)."""
-    import json
-
-    import bench_surrogate
-
-    created = {}
-    for f in runs_dir.glob("*.json"):
-        d = json.loads(f.read_text())
-        created[d["key"]] = np.datetime64(d["created"].replace("+00:00", ""))
-    recs = [r for r in st.records() if r.cached and r.key in created and r.tags]
-    rows = bench_surrogate.prequential(recs, created, st.problem, st.settings.t_stall_guess)
-    out = {}
-    for mo in sorted({r[0] for r in rows}):
-        d = [abs(pr - y) for (m, _, _, y, pr, _) in rows if m == mo]
-        out[mo] = 1.4826 * float(np.median(d))
-    return out
-
-
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("workdir", help="the --workdir of a finished bench_self_consistency.py")
@@ -138,21 +87,23 @@ def main(argv=None) -> int:
     ap.add_argument("--verify-rounds", type=int, default=2)
     ap.add_argument("--verify-seeds", type=int, default=2)
     args = ap.parse_args(argv)
-    from sandcal.calibrate.uncertainty import parameter_errors
+    from sandcal.calibrate.uncertainty import bootstrap_errors, parameter_errors, prequential_error
 
     st, truth = replay(args)
     true = flat(truth_theta(truth))
     est = flat(st.theta)
     _, lin, _ = parameter_errors(st)
     cols = {"linear": {k: lin[k if k[0] != "bulk" else ("bulk", k[1])] for k in est}}
+    moist = [m for m in st.problem.moistures]
     for s in sorted(set([0.0, *args.surrogate_rpm])):
-        cols[f"boot+S{s:g}" if s else "boot"] = bootstrap(st, args.draws, s)
-    pre = prequential_rpm(st, Path(args.workdir) / "runs")
+        errs = bootstrap_errors(st, st.theta, args.draws, {m: s for m in moist})
+        cols[f"boot+S{s:g}" if s else "boot"] = errs
+    pre = prequential_error(st)
     print(
         "prequential surrogate error (robust, per moisture): "
         + ", ".join(f"{m:g} %: {v:.1f} rpm" for m, v in pre.items())
     )
-    cols["boot+prequential"] = bootstrap(st, args.draws, pre)
+    cols["boot+prequential"] = bootstrap_errors(st, st.theta, args.draws, pre)
     head = f"{'parameter':<12}{'truth':>10}{'estimate':>10}"
     print(head + "".join(f"{c:>22}" for c in cols))
     worst = {c: 0.0 for c in cols}

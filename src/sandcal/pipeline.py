@@ -232,6 +232,7 @@ def _calibration_inputs(
     model_config_file=None,
     precision=0.0,
     sand_contact=None,
+    error_draws=0,
 ):
     """The simulator, its kind (or None), the targets and the settings of a calibration."""
     from .calibrate import Settings
@@ -278,6 +279,7 @@ def _calibration_inputs(
         verify_rounds=int(verify_rounds),
         verify_seeds=int(verify_seeds),
         sand_contact=contact,
+        error_draws=int(error_draws),
     )
     return sim, kind, targets, settings
 
@@ -310,6 +312,7 @@ def calibrate(
     model_config_file: PathLike | None = None,
     precision: float = 0.0,
     sand_contact: PathLike | None = None,
+    error_draws: int = 0,
 ) -> CalibrationOutput:
     """Calibrate against ``<processed>/trendlines.nc`` (or *trendlines*).
 
@@ -337,8 +340,8 @@ def calibrate(
     error a point carries in the fit (:func:`~sandcal.calibrate.settings.run_se_target`).
     *sand_contact* is a CSV of the sand contact law per moisture
     (:func:`~sandcal.io.labdata.read_sand_contact`, ``Settings.sand_contact``):
-    the runs with sand at a moisture it lists take its frictions.
-    Writes ``calibration.nc``,
+    the runs with sand at a moisture it lists take its frictions. *error_draws*
+    checks the errors by a bootstrap (``Settings.error_draws``). Writes ``calibration.nc``,
     ``model_vs_experiment.csv`` and the calibration figures under ``figures/``
     (unless *figures* is false).
     """
@@ -361,6 +364,7 @@ def calibrate(
         model_config_file=model_config_file,
         precision=precision,
         sand_contact=sand_contact,
+        error_draws=error_draws,
     )
     sim, kind, targets, settings = _calibration_inputs(
         processed, sim, points=points, moistures=moistures, preset=preset, **inputs

@@ -18,6 +18,7 @@ from .uncertainty import (
     ced_upper_limits,
     fit_mappings,
     flag_undefined,
+    honest_errors,
     parameter_errors,
 )
 
@@ -230,6 +231,7 @@ def assemble(st: State, wall_s: float, study=None):
 
     pr = st.problem
     theta, se, chi = parameter_errors(st)
+    se, surrogate_error = honest_errors(st, theta, se)
     at_bound = flag_undefined(theta, se, st.settings)
     upper = ced_upper_limits(st, theta, chi)
     pts = np.array(pr.points)
@@ -276,6 +278,8 @@ def assemble(st: State, wall_s: float, study=None):
         {k: _variable(v, values[k]) for k, v in spec.CALIBRATION.items()}, coords=coords
     )
     ds.attrs.update(_attrs(st, table["difference"], recs, at_bound, chi, fits, wall_s, study))
+    # the surrogate's prequential error that the errors count (Settings.error_draws), by moisture
+    ds.attrs["surrogate_error_rpm"] = json.dumps({f"{m:g}": v for m, v in surrogate_error.items()})
     return ds
 
 

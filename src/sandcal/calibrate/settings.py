@@ -188,6 +188,14 @@ class Settings:
         that moisture (``SimParams.sand``; ``sandcal calibrate
         --sand-contact``). A moisture not in it, and every no-sand run, keep
         the simulator's. Empty (the default): one contact law for all.
+    error_draws : int
+        The standard errors' check (:func:`~sandcal.calibrate.uncertainty.honest_errors`):
+        each error is at least its spread over this many solves with the targets
+        redrawn and the surrogate's own measured prediction error added (the
+        linear propagation alone trusts the surrogate's curvature; on a
+        self-consistency campaign it put a bulk density 6.35 errors from the
+        truth, ``benchmarks/bench_error_check.py``). 0 (the default): the
+        linear errors only.
     staged : bool
         Run the requests of one round that share a bed (same mass, CED, bulk
         density, seed) as one staged simulation, the drives in increasing
@@ -222,6 +230,7 @@ class Settings:
     verify_seeds: int = 1
     seed_band: tuple = (0.2, 0.9)
     sand_contact: dict = field(default_factory=dict)
+    error_draws: int = 0
 
     def bulk_calibrated(self, moisture: float) -> bool:
         """Whether the bulk density at *moisture* is calibrated: a prior centre,

@@ -2,12 +2,15 @@
 
 The standard errors come from linear error propagation of every target's
 error (target se and DEM noise) through the whole solve, scaled by
-``sqrt(max(1, reduced chi^2))`` of each stage. The mappings ``period(p)``,
+``sqrt(max(1, reduced chi^2))`` of each stage; with ``Settings.error_draws``
+each is at least its spread over a parametric bootstrap that also counts the
+surrogate's own measured prediction error (:func:`bootstrap_errors`). The mappings ``period(p)``,
 ``T_stall(p)`` and ``CED(moisture)`` are weighted least-squares fits ranked by AIC.
 """
 
 from __future__ import annotations
 
+import itertools
 import logging
 import math
 from dataclasses import replace
@@ -102,6 +105,71 @@ def parameter_errors(st: State):
             s = 0.0
         out[(n, k)] = float(s * scale)
     return theta, out, chi
+
+
+def prequential_error(st: State, min_train: int = 10) -> dict:
+    """The surrogate's error on runs it had not seen, per moisture with sand
+    [1/min]: ``1.4826 * median |prediction - run|`` (a robust scale: one early
+    extrapolation can miss by 400 rpm) over the runs with sand, each predicted
+    by a surrogate fitted to the runs asked for before its batch (the
+    consecutive runs of one phase), once *min_train* runs with sand were made.
+    A moisture with fewer than 3 such predictions is left out
+    (``benchmarks/surrogate.md`` measures the same on a cache's timeline)."""
+    recs = list(st.runner.records.values())  # in the order they were asked for
+    seen, miss = [], {}
+    for _, group in itertools.groupby(recs, key=lambda r: r.stage):
+        batch = list(group)
+        if sum(r.ok and r.params.mass > 0 for r in seen) >= min_train:
+            S, _ = st.fit(sorted(seen, key=lambda r: r.key))
+            for r in batch:
+                if not r.ok or r.params.mass <= 0 or r.replicate_of:
+                    continue
+                q = r.params
+                for mo, m, p in sorted(r.tags):
+                    pred = S.rpm(mo, m, q.ced, q.period, q.t_stall, p, q.bulk_density)
+                    miss.setdefault(mo, []).append(abs(pred - r.result.rpm))
+        seen.extend(batch)
+    return {mo: 1.4826 * float(np.median(d)) for mo, d in sorted(miss.items()) if len(d) >= 3}
+
+
+def bootstrap_errors(st: State, theta, draws: int, surrogate_rpm: dict, seed: int = 1) -> dict:
+    """Each parameter's standard deviation over *draws* solves (global, on the
+    surrogate, from *theta*) with the targets and the no-sand baselines redrawn
+    from their errors, every point with sand also shifted by the surrogate's
+    prediction error at its moisture (*surrogate_rpm*, [1/min]): a kink or a
+    second minimum of the objective shows here, where a linear propagation
+    steps over it. Keys as :func:`parameter_errors`' (the 0 % CED: 0)."""
+    y, ybase, sig = st.weights()
+    rng = np.random.default_rng(seed)
+    got = []
+    for _ in range(int(draws)):
+        ys = {
+            k: v + rng.normal() * math.hypot(sig[k], surrogate_rpm.get(k[0], 0.0) * (k[1] > 0))
+            for k, v in y.items()
+        }
+        yb = {p: v + rng.normal() * st.problem.base_se[p] for p, v in ybase.items()}
+        lim = st.ced_limit()
+        th = solve(st.problem, st.S, ys, yb, sig, st.settings, theta, st.wet_open, ced_hi=lim)
+        got.append(th)
+    out = {}
+    for name in ("t_stall", "period", "ced", "bulk"):
+        for k in getattr(theta, name):
+            v = [getattr(th, name).get(k, math.nan) for th in got]
+            out[(name, k)] = 0.0 if name == "ced" and k == 0.0 else float(np.std(v, ddof=1))
+    return out
+
+
+def honest_errors(st: State, theta, se: dict) -> tuple[dict, dict]:
+    """*se* (:func:`parameter_errors`) with each error at least its bootstrap
+    spread (:func:`bootstrap_errors`, ``Settings.error_draws`` draws, the
+    surrogate's :func:`prequential_error`); also returns that error by moisture.
+    ``error_draws`` 0: *se* as it is."""
+    draws = st.settings.error_draws
+    if draws < 2 or st.S is None:
+        return se, {}
+    pre = prequential_error(st)
+    boot = bootstrap_errors(st, theta, draws, pre)
+    return {k: max(v, boot.get(k, 0.0)) for k, v in se.items()}, pre
 
 
 def _model_rpm(st, theta, k) -> float:

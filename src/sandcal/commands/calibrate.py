@@ -121,6 +121,16 @@ def add_arguments(p):
         "table holds the closest runs, up to the tolerance away, as the surrogate judges)",
     )
     p.add_argument(
+        "--error-draws",
+        type=int,
+        default=0,
+        metavar="N",
+        help="check every standard error by a bootstrap of N solves (about 0.25 s each) with "
+        "the targets redrawn and the surrogate's own measured prediction error added; each "
+        "error is then at least that spread (default 0: the linear propagation only, which "
+        "trusts the surrogate; 40 is enough)",
+    )
+    p.add_argument(
         "--verify-seeds",
         type=int,
         default=2,
@@ -190,6 +200,8 @@ def run(args) -> int:
         raise InputError("--fine-runs must be at least 0", value=args.fine_runs)
     if args.verify_seeds < 1:
         raise InputError("--verify-seeds must be at least 1", value=args.verify_seeds)
+    if args.error_draws < 0 or args.error_draws == 1:
+        raise InputError("--error-draws must be 0 or at least 2", value=args.error_draws)
     if not 0 <= args.precision <= 1:
         raise InputError("--precision must be in [0, 1]", value=args.precision)
     masses = args.masses
@@ -214,6 +226,7 @@ def run(args) -> int:
         model_config_file=args.model_config,
         precision=args.precision,
         sand_contact=args.sand_contact,
+        error_draws=args.error_draws,
     )
     if args.dry_run:
         rows = pipeline.calibration_plan(
