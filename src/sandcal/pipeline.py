@@ -312,7 +312,7 @@ def calibrate(
     model_config_file: PathLike | None = None,
     precision: float = 0.0,
     sand_contact: PathLike | None = None,
-    error_draws: int = 0,
+    error_draws: int = 40,
 ) -> CalibrationOutput:
     """Calibrate against ``<processed>/trendlines.nc`` (or *trendlines*).
 
@@ -341,9 +341,9 @@ def calibrate(
     *sand_contact* is a CSV of the sand contact law per moisture
     (:func:`~sandcal.io.labdata.read_sand_contact`, ``Settings.sand_contact``):
     the runs with sand at a moisture it lists take its frictions. *error_draws*
-    checks the errors by a bootstrap (``Settings.error_draws``). Writes ``calibration.nc``,
-    ``model_vs_experiment.csv`` and the calibration figures under ``figures/``
-    (unless *figures* is false).
+    (default 40) checks the errors by a bootstrap (``Settings.error_draws``).
+    Writes ``calibration.nc``, ``model_vs_experiment.csv`` and the calibration
+    figures under ``figures/`` (unless *figures* is false).
     """
     from .calibrate import calibrate as run_calibration
     from .io.calibration import write_calibration, write_model_vs_experiment

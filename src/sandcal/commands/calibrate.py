@@ -123,12 +123,12 @@ def add_arguments(p):
     p.add_argument(
         "--error-draws",
         type=int,
-        default=0,
+        default=40,
         metavar="N",
         help="check every standard error by a bootstrap of N solves (about 0.25 s each) with "
         "the targets redrawn and the surrogate's own measured prediction error added; each "
-        "error is then at least that spread (default 0: the linear propagation only, which "
-        "trusts the surrogate; 40 is enough)",
+        "error is then at least that spread (default 40; 0: the linear propagation only, "
+        "which trusts the surrogate's curvature)",
     )
     p.add_argument(
         "--verify-seeds",
