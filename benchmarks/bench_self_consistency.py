@@ -102,6 +102,7 @@ def run(args) -> dict:
         verify_rounds=args.verify_rounds,
         verify_seeds=args.verify_seeds,
         sand_contact=sand,
+        error_draws=args.error_draws,
     )
     ds = calibrate(
         targets, sim, masses=masses, cache=work / "runs", workers=args.workers, settings=settings
@@ -205,6 +206,13 @@ def main(argv=None) -> int:
     )
     ap.add_argument(
         "--verify-seeds", type=int, default=2, help="as sandcal calibrate's option (default 2)"
+    )
+    ap.add_argument(
+        "--error-draws",
+        type=int,
+        default=40,
+        help="as sandcal calibrate's option (default 40, its default; the checks recorded "
+        "up to commit 5df6fb2 ran without it: bench_error_check.py replays them with it)",
     )
     ap.add_argument(
         "--fixed-bulk",
