@@ -93,10 +93,9 @@ def main(argv=None) -> int:
     true = flat(truth_theta(truth))
     est = flat(st.theta)
     _, lin, _ = parameter_errors(st)
-    cols = {"linear": {k: lin[k if k[0] != "bulk" else ("bulk", k[1])] for k in est}}
-    moist = [m for m in st.problem.moistures]
+    cols = {"linear": {k: lin[k] for k in est}}
     for s in sorted(set([0.0, *args.surrogate_rpm])):
-        errs = bootstrap_errors(st, st.theta, args.draws, {m: s for m in moist})
+        errs = bootstrap_errors(st, st.theta, args.draws, dict.fromkeys(st.problem.moistures, s))
         cols[f"boot+S{s:g}" if s else "boot"] = errs
     pre = prequential_error(st)
     print(

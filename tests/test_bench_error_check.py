@@ -1,7 +1,6 @@
 """The error check's truth (no LAMMPS; its bootstrap and prequential error are
 ``sandcal.calibrate.uncertainty``'s, tested in ``tests/calibrate/test_error_draws.py``)."""
 
-
 import pytest
 
 from _bench import load_bench, unload

@@ -140,6 +140,7 @@ def bootstrap_errors(st: State, theta, draws: int, surrogate_rpm: dict, seed: in
     second minimum of the objective shows here, where a linear propagation
     steps over it. Keys as :func:`parameter_errors`' (the 0 % CED: 0)."""
     y, ybase, sig = st.weights()
+    lim = st.ced_limit()
     rng = np.random.default_rng(seed)
     got = []
     for _ in range(int(draws)):
@@ -148,7 +149,6 @@ def bootstrap_errors(st: State, theta, draws: int, surrogate_rpm: dict, seed: in
             for k, v in y.items()
         }
         yb = {p: v + rng.normal() * st.problem.base_se[p] for p, v in ybase.items()}
-        lim = st.ced_limit()
         th = solve(st.problem, st.S, ys, yb, sig, st.settings, theta, st.wet_open, ced_hi=lim)
         got.append(th)
     out = {}
