@@ -46,6 +46,7 @@ from sandcal.calibrate import settings as cal_settings
 from sandcal.calibrate.calibration import search
 from sandcal.calibrate.search import friction
 from sandcal.calibrate.surrogate import RHO_REF, Surrogate
+from sandcal.calibrate.uncertainty import prequential_rows
 from sandcal.pipeline import _calibration_inputs
 
 GAP_S = 5.0  # runs made within this many seconds of each other form one batch
@@ -99,33 +100,15 @@ def batches(recs, created):
     return out
 
 
-def _bed(r, moisture):
-    return (moisture, round(r.params.ced, 3), round(r.params.bulk_density, 3))
-
-
 def prequential(recs, created, problem, guess, make=Surrogate, min_train=10):
     """Rows ``(moisture, mass, point, run rpm, predicted rpm, new bed)`` for
-    each run with sand predicted from the runs made before its batch."""
-    rows, seen = [], []
-    beds = set()
-    for batch in batches(recs, created):
-        train = list(seen)
-        with_sand = [r for r in train if r.ok and r.params.mass > 0]
-        if len(with_sand) >= min_train:
-            S = make(train, friction(train, problem), guess)
-            for r in batch:
-                if not r.ok or r.params.mass <= 0 or r.replicate_of:
-                    continue
-                for mo, m, p in sorted(r.tags):
-                    pr = S.rpm(mo, m, r.params.ced, r.params.period, r.params.t_stall, p,
-                               r.params.bulk_density)  # fmt: skip
-                    rows.append((mo, m, p, r.result.rpm, pr, _bed(r, mo) not in beds))
-        seen.extend(batch)
-        for r in batch:
-            for mo, m, _ in r.tags:
-                if m > 0:
-                    beds.add(_bed(r, mo))
-    return rows
+    each run with sand predicted from the runs made before its batch
+    (``uncertainty.prequential_rows`` on the cache's timeline)."""
+
+    def fit(train):
+        return make(train, friction(train, problem), guess)
+
+    return prequential_rows(batches(recs, created), fit, min_train)
 
 
 def summary(rows) -> dict:

@@ -107,28 +107,49 @@ def parameter_errors(st: State):
     return theta, out, chi
 
 
-def prequential_error(st: State, min_train: int = 10) -> dict:
-    """The surrogate's error on runs it had not seen, per moisture with sand
-    [1/min]: ``1.4826 * median |prediction - run|`` (a robust scale: one early
-    extrapolation can miss by 400 rpm) over the runs with sand, each predicted
-    by a surrogate fitted to the runs asked for before its batch (the
-    consecutive runs of one phase), once *min_train* runs with sand were made.
-    A moisture with fewer than 3 such predictions is left out
-    (``benchmarks/surrogate.md`` measures the same on a cache's timeline)."""
-    recs = list(st.runner.records.values())  # in the order they were asked for
-    seen, miss = [], {}
-    for _, group in itertools.groupby(recs, key=lambda r: r.stage):
-        batch = list(group)
+def prequential_rows(batches, fit, min_train: int = 10) -> list[tuple]:
+    """The surrogate's predictions of runs it had not seen (Dawid's
+    prequential check): rows ``(moisture, mass, point, run rpm, predicted rpm,
+    new bed)``. *batches* are the runs in the order they were made, cut into
+    batches; each run with sand of a batch (not a replicate) is predicted by
+    ``fit(runs before the batch)``, a surrogate, once *min_train* runs with sand
+    were made. ``new bed``: no earlier run had that moisture's CED and bulk
+    density."""
+    rows, seen, beds = [], [], set()
+
+    def bed(q, mo):
+        return (mo, round(q.ced, 3), round(q.bulk_density, 3))
+
+    for batch in batches:
         if sum(r.ok and r.params.mass > 0 for r in seen) >= min_train:
-            S, _ = st.fit(sorted(seen, key=lambda r: r.key))
+            S = fit(list(seen))
             for r in batch:
                 if not r.ok or r.params.mass <= 0 or r.replicate_of:
                     continue
                 q = r.params
                 for mo, m, p in sorted(r.tags):
                     pred = S.rpm(mo, m, q.ced, q.period, q.t_stall, p, q.bulk_density)
-                    miss.setdefault(mo, []).append(abs(pred - r.result.rpm))
+                    rows.append((mo, m, p, r.result.rpm, pred, bed(q, mo) not in beds))
         seen.extend(batch)
+        beds |= {bed(r.params, mo) for r in batch for mo, m, _ in r.tags if m > 0}
+    return rows
+
+
+def prequential_error(st: State, min_train: int = 10) -> dict:
+    """The surrogate's error on runs it had not seen, per moisture with sand
+    [1/min]: ``1.4826 * median |prediction - run|`` (a robust scale: one early
+    extrapolation can miss by 400 rpm) over :func:`prequential_rows`, whose
+    batches are the consecutive runs of one phase, in the order they were
+    asked for. A moisture with fewer than 3 such predictions is left out
+    (``benchmarks/surrogate.md`` measures the same on a cache's timeline)."""
+    recs = list(st.runner.records.values())  # in the order they were asked for
+    batches = [list(g) for _, g in itertools.groupby(recs, key=lambda r: r.stage)]
+    rows = prequential_rows(
+        batches, lambda seen: st.fit(sorted(seen, key=lambda r: r.key))[0], min_train
+    )
+    miss = {}
+    for mo, _, _, rpm, pred, _ in rows:
+        miss.setdefault(mo, []).append(abs(pred - rpm))
     return {mo: 1.4826 * float(np.median(d)) for mo, d in sorted(miss.items()) if len(d) >= 3}
 
 
