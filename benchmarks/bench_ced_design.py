@@ -43,6 +43,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import bench_error_check as bec  # noqa: E402
+import bench_surrogate as bsu  # noqa: E402
 
 
 def gradient(S, theta, moisture, mass, point, h_ced, h_bulk):
@@ -123,41 +124,6 @@ def designs(st, theta, moisture, beds, extra_masses):
     }
 
 
-def replay_processed(processed: Path, verify_rounds: int, sand_contact):
-    """A finished ``sandcal calibrate --preset fast`` on *processed* (the demo's
-    arguments, *verify_rounds*, *sand_contact*), replayed from its run cache
-    with no new run."""
-    import shutil
-    import tempfile
-
-    from sandcal.calibrate.calibration import search
-    from sandcal.pipeline import _calibration_inputs
-
-    work = Path(tempfile.mkdtemp(prefix="bench_ced_design_"))  # the simulator's folders
-    try:
-        shutil.copy(processed / "trendlines.nc", work / "trendlines.nc")
-        sim, _, targets, settings = _calibration_inputs(
-            work,
-            "dem",
-            points=(300.0, 400.0, 500.0),
-            moistures=None,
-            max_runs=0,  # the cache only: nothing is run or written to it
-            verify_rounds=verify_rounds,
-            verify_seeds=2,
-            sand_contact=sand_contact,
-        )
-        st, _ = search(
-            targets,
-            sim,
-            points=(300.0, 400.0, 500.0),
-            cache=processed / "cache" / "runs",
-            settings=settings,
-        )
-    finally:
-        shutil.rmtree(work, ignore_errors=True)
-    return st
-
-
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument(
@@ -176,7 +142,7 @@ def main(argv=None) -> int:
     if (args.workdir is None) == (args.processed is None):
         ap.error("give a self-consistency workdir or --processed, one of them")
     if args.processed is not None:
-        st, truth = replay_processed(args.processed, args.verify_rounds, args.sand_contact), None
+        st, truth = bsu.replay(args.processed, args.verify_rounds, args.sand_contact)[0], None
     else:
         st, truth = bec.replay(args)
     theta = st.theta

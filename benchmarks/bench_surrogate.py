@@ -52,35 +52,46 @@ from sandcal.pipeline import _calibration_inputs
 GAP_S = 5.0  # runs made within this many seconds of each other form one batch
 
 
+def replay(processed: Path, verify_rounds: int = 3, sand_contact=None):
+    """A finished ``sandcal calibrate --preset fast`` on *processed* (the demo's
+    arguments, *verify_rounds*, *sand_contact*), replayed from its run cache
+    with no new run (nothing is written to the cache): its state and settings."""
+    work = Path(tempfile.mkdtemp(prefix="bench_replay_"))  # the simulator's folders
+    try:
+        shutil.copy(processed / "trendlines.nc", work / "trendlines.nc")
+        sim, _, targets, settings = _calibration_inputs(
+            work,
+            "dem",
+            points=(300.0, 400.0, 500.0),
+            moistures=None,
+            preset="fast",
+            max_runs=0,
+            verify_rounds=verify_rounds,
+            verify_seeds=2,
+            sand_contact=sand_contact,
+        )
+        st, _ = search(
+            targets,
+            sim,
+            points=(300.0, 400.0, 500.0),
+            cache=processed / "cache" / "runs",
+            settings=settings,
+        )
+    finally:
+        shutil.rmtree(work, ignore_errors=True)
+    return st, settings
+
+
 def tagged_runs(processed: Path, floor: float):
     """The cached runs on the replayed calibration's path, with their targets
     and creation times, and the calibration's problem."""
     cal_settings.BED_SCATTER_RPM["fast"] = floor
-    work = Path(tempfile.mkdtemp(prefix="bench_surrogate_"))  # the simulator's folders
-    shutil.copy(processed / "trendlines.nc", work / "trendlines.nc")
-    sim, _, targets, settings = _calibration_inputs(
-        work,
-        "dem",
-        points=(300.0, 400.0, 500.0),
-        moistures=None,
-        preset="fast",
-        max_runs=0,  # no new run: the cache only (nothing is written to it)
-        verify_rounds=3,
-        verify_seeds=2,
-    )
-    st, _ = search(
-        targets,
-        sim,
-        points=(300.0, 400.0, 500.0),
-        cache=processed / "cache" / "runs",
-        settings=settings,
-    )
+    st, settings = replay(processed)
     created = {}
     for f in (processed / "cache" / "runs").glob("*.json"):
         d = json.loads(f.read_text())
         created[d["key"]] = np.datetime64(d["created"].replace("+00:00", ""))
     recs = [r for r in st.records() if r.cached and r.key in created and r.tags]
-    shutil.rmtree(work, ignore_errors=True)
     return recs, created, st.problem, settings
 
 
