@@ -103,6 +103,7 @@ def run(args) -> dict:
         verify_seeds=args.verify_seeds,
         sand_contact=sand,
         error_draws=args.error_draws,
+        dem_errors=args.dem_errors,
     )
     ds = calibrate(
         targets, sim, masses=masses, cache=work / "runs", workers=args.workers, settings=settings
@@ -220,6 +221,12 @@ def main(argv=None) -> int:
         help="do not calibrate the bulk density: the calibration gets the true one",
     )
     ap.add_argument(
+        "--dem-errors",
+        action="store_true",
+        help="with --fixed-bulk: the CEDs' errors from the DEM's own slopes, as sandcal "
+        "calibrate --dem-errors (18 runs more)",
+    )
+    ap.add_argument(
         "--sand-contact",
         type=Path,
         default=None,
@@ -234,6 +241,10 @@ def main(argv=None) -> int:
         "resumes a benchmark that was stopped",
     )
     args = ap.parse_args(argv)
+    if args.dem_errors and not args.fixed_bulk:
+        ap.error(
+            "--dem-errors needs --fixed-bulk (as sandcal calibrate's needs a fixed bulk density)"
+        )
     out = run(args)
     print(report(out))
     if args.out:

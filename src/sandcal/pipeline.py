@@ -233,6 +233,7 @@ def _calibration_inputs(
     precision=0.0,
     sand_contact=None,
     error_draws=0,
+    dem_errors=False,
 ):
     """The simulator, its kind (or None), the targets and the settings of a calibration."""
     from .calibrate import Settings
@@ -280,6 +281,7 @@ def _calibration_inputs(
         verify_seeds=int(verify_seeds),
         sand_contact=contact,
         error_draws=int(error_draws),
+        dem_errors=bool(dem_errors),
     )
     return sim, kind, targets, settings
 
@@ -313,6 +315,7 @@ def calibrate(
     precision: float = 0.0,
     sand_contact: PathLike | None = None,
     error_draws: int = 40,
+    dem_errors: bool = False,
 ) -> CalibrationOutput:
     """Calibrate against ``<processed>/trendlines.nc`` (or *trendlines*).
 
@@ -341,7 +344,9 @@ def calibrate(
     *sand_contact* is a CSV of the sand contact law per moisture
     (:func:`~sandcal.io.labdata.read_sand_contact`, ``Settings.sand_contact``):
     the runs with sand at a moisture it lists take its frictions. *error_draws*
-    (default 40) checks the errors by a bootstrap (``Settings.error_draws``).
+    (default 40) checks the errors by a bootstrap (``Settings.error_draws``);
+    *dem_errors* takes the moist CEDs' from the DEM's own slopes where the
+    bulk density is fixed (``Settings.dem_errors``, 2 runs more a moist point).
     Writes ``calibration.nc``, ``model_vs_experiment.csv`` and the calibration
     figures under ``figures/`` (unless *figures* is false).
     """
@@ -365,6 +370,7 @@ def calibrate(
         precision=precision,
         sand_contact=sand_contact,
         error_draws=error_draws,
+        dem_errors=dem_errors,
     )
     sim, kind, targets, settings = _calibration_inputs(
         processed, sim, points=points, moistures=moistures, preset=preset, **inputs

@@ -120,6 +120,10 @@ def search(
         )
     st.refresh()
     verify(st, runner)
+    if settings.dem_errors:
+        from .dem_slopes import run_slopes
+
+        st.dem_slopes = run_slopes(st)
     log.info(
         "calibration used %d new simulations (%d from the cache)",
         runner.n_new,

@@ -29,7 +29,8 @@ def plan(
     (the most it runs: a round that converges is the last), and with
     ``settings.verify_seeds`` > 1 the further beds of the points whose
     *measured* rpm lies in the contact band ``settings.seed_band`` (the
-    calibration decides by its surrogate, which aims at the measured values).
+    calibration decides by its surrogate, which aims at the measured values);
+    with ``settings.dem_errors`` the DEM slopes' runs are added.
     """
     settings = settings or Settings()
     if not isinstance(cache, RunCache):
@@ -50,6 +51,7 @@ def plan(
             row["cached"] = row["exact"] and run_key(row["params"], ident) in cache
             rows.append(row)
     rows += _verification_rows(problem, theta, sim, settings)
+    rows += _slope_rows(problem, theta, sim, settings)
     return rows
 
 
@@ -231,6 +233,20 @@ def _verification_rows(problem, theta, sim, settings: Settings) -> list[dict]:
             for b in range(beds):
                 phase = f"verify {rnd}" if b == 0 else f"verify {rnd} bed {b + 1}"
                 rows.append(_row(phase, key, settings.seed + b, theta, sim, settings))
+    return rows
+
+
+def _slope_rows(problem, theta, sim, settings: Settings) -> list[dict]:
+    """Estimated rows of the DEM slopes (``Settings.dem_errors``): two runs
+    per moist point with sand whose bulk density is not calibrated
+    (:mod:`.dem_slopes`)."""
+    if not settings.dem_errors:
+        return []
+    rows = []
+    for t in problem.targets:
+        if t.mass > 0 and t.moisture > 0 and not settings.bulk_calibrated(t.moisture):
+            key = (t.moisture, t.mass, t.point)
+            rows += [_row("dem slopes", key, settings.seed, theta, sim, settings)] * 2
     return rows
 
 

@@ -10,6 +10,7 @@ import numpy as np
 
 from ..schema import Var
 from . import spec
+from .dem_slopes import slope_errors
 from .search import State, period_for
 from .settings import RAD_PER_RPM, omega
 from .uncertainty import (
@@ -232,6 +233,9 @@ def assemble(st: State, wall_s: float, study=None):
     pr = st.problem
     theta, se, chi = parameter_errors(st)
     se, surrogate_error = honest_errors(st, theta, se)
+    surrogate_se = dict(se)
+    if st.dem_slopes:  # Settings.dem_errors: the DEM's own slopes replace the surrogate's
+        se.update(slope_errors(st, st.dem_slopes, chi))
     at_bound = flag_undefined(theta, se, st.settings)
     upper = ced_upper_limits(st, theta, chi)
     pts = np.array(pr.points)
@@ -280,6 +284,11 @@ def assemble(st: State, wall_s: float, study=None):
     ds.attrs.update(_attrs(st, table["difference"], recs, at_bound, chi, fits, wall_s, study))
     # the surrogate's prequential error that the errors count (Settings.error_draws), by moisture
     ds.attrs["surrogate_error_rpm"] = json.dumps({f"{m:g}": v for m, v in surrogate_error.items()})
+    if st.dem_slopes:  # the errors the DEM slopes replaced, and theirs
+        ds.attrs["dem_slope_errors"] = json.dumps(
+            {f"{n} {m:g}": {"dem": se[n, m], "surrogate": surrogate_se[n, m]}
+             for n, m in sorted(se) if n in ("ced", "bulk") and m > 0 and (n, m) in surrogate_se}
+        )  # fmt: skip
     return ds
 
 

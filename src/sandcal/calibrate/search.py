@@ -346,6 +346,7 @@ class State:
     verify_stage_chi2: list = field(default_factory=list)
     verify_combine_drift: float = 0.0
     verify_stage_sets: dict = field(default_factory=dict)  # moisture -> its run set, chi2
+    dem_slopes: dict = field(default_factory=dict)  # Settings.dem_errors: dem_slopes.run_slopes
 
     def records(self):
         """All runs in a canonical order (by cache key), so the surrogate and the

@@ -196,6 +196,13 @@ class Settings:
         self-consistency campaign it put a bulk density 6.35 errors from the
         truth, ``benchmarks/bench_error_check.py``). 0 (the default): the
         linear errors only.
+    dem_errors : bool
+        The moist CEDs' errors from the DEM's own slopes, where the bulk
+        density is not calibrated (:mod:`~sandcal.calibrate.dem_slopes`):
+        after the verification each such moist point with sand is run on the
+        answer's bed with the CED moved to either side (18 runs for the
+        study's two moist stages), and that error replaces the surrogate's
+        (linear or bootstrap). False (the default): the surrogate's.
     staged : bool
         Run the requests of one round that share a bed (same mass, CED, bulk
         density, seed) as one staged simulation, the drives in increasing
@@ -231,6 +238,7 @@ class Settings:
     seed_band: tuple = (0.2, 0.9)
     sand_contact: dict = field(default_factory=dict)
     error_draws: int = 0
+    dem_errors: bool = False
 
     def bulk_calibrated(self, moisture: float) -> bool:
         """Whether the bulk density at *moisture* is calibrated: a prior centre,

@@ -161,6 +161,16 @@ def summary(ds: xr.Dataset) -> str:
         )
     lines += identification_notes(ds)
     a = ds.attrs
+    slopes = json.loads(a.get("dem_slope_errors", "{}"))
+    if slopes:
+        lines.append(
+            "moist errors from the DEM's own slopes (--dem-errors), in place of the surrogate's: "
+            + ", ".join(
+                f"{k.replace('ced', 'CED').replace('bulk', 'bulk density')} %: "
+                f"± {v['dem']:.4g} (surrogate ± {v['surrogate']:.4g})"
+                for k, v in slopes.items()
+            )
+        )
     lines += contact_notes(ds)
     best = json.loads(a.get("best_mapping", "{}"))
     if best:

@@ -131,6 +131,14 @@ def add_arguments(p):
         "which trusts the surrogate's curvature)",
     )
     p.add_argument(
+        "--dem-errors",
+        action="store_true",
+        help="with --fixed-bulk-density: take the moist CEDs' standard errors from the DEM's "
+        "own slopes instead of the surrogate's; after the verification, each moist point is "
+        "run on the answer's bed with the CED moved to either side (18 runs more for the "
+        "study's points)",
+    )
+    p.add_argument(
         "--verify-seeds",
         type=int,
         default=2,
@@ -200,6 +208,13 @@ def run(args) -> int:
         raise InputError("--fine-runs must be at least 0", value=args.fine_runs)
     if args.verify_seeds < 1:
         raise InputError("--verify-seeds must be at least 1", value=args.verify_seeds)
+    if args.dem_errors and not args.fixed_bulk_density:
+        raise InputError(
+            "--dem-errors needs --fixed-bulk-density: with the bulk density calibrated, the "
+            "CED and the bed height trade along a valley, where the noise of the DEM's slopes "
+            "makes the CED's error too small (docs/calibration.md, 'Uncertainties')",
+            value="--dem-errors",
+        )
     if args.error_draws < 0 or args.error_draws == 1:
         raise InputError("--error-draws must be 0 or at least 2", value=args.error_draws)
     if not 0 <= args.precision <= 1:
@@ -227,6 +242,7 @@ def run(args) -> int:
         precision=args.precision,
         sand_contact=args.sand_contact,
         error_draws=args.error_draws,
+        dem_errors=args.dem_errors,
     )
     if args.dry_run:
         rows = pipeline.calibration_plan(
