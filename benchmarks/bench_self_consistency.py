@@ -224,7 +224,7 @@ def main(argv=None) -> int:
         "--dem-errors",
         action="store_true",
         help="with --fixed-bulk: the CEDs' errors from the DEM's own slopes, as sandcal "
-        "calibrate --dem-errors (18 runs more)",
+        "calibrate --dem-errors (36 runs more)",
     )
     ap.add_argument(
         "--sand-contact",

@@ -34,8 +34,8 @@ calibrated, the two-parameter version of this check gave a CED error 2.1 and
 one-sided step, from the curvature alone). A moisture whose bulk density is
 calibrated keeps the surrogate's error.
 
-Cost: two runs per moist point with sand (18 for the study's two moist
-stages; one fewer where the forward difference reuses the answer's run);
+Cost: two runs per moist point with sand (36 for the study's 18 moist
+points; one fewer where the forward difference reuses the answer's run);
 they are cached like every other run and are listed in ``calibration.nc`` as
 stage ``dem slopes``.
 """

@@ -200,7 +200,7 @@ class Settings:
         The moist CEDs' errors from the DEM's own slopes, where the bulk
         density is not calibrated (:mod:`~sandcal.calibrate.dem_slopes`):
         after the verification each such moist point with sand is run on the
-        answer's bed with the CED moved to either side (18 runs for the
+        answer's bed with the CED moved to either side (36 runs for the
         study's two moist stages), and that error replaces the surrogate's
         (linear or bootstrap). False (the default): the surrogate's.
     staged : bool

@@ -135,7 +135,7 @@ def add_arguments(p):
         action="store_true",
         help="with --fixed-bulk-density: take the moist CEDs' standard errors from the DEM's "
         "own slopes instead of the surrogate's; after the verification, each moist point is "
-        "run on the answer's bed with the CED moved to either side (18 runs more for the "
+        "run on the answer's bed with the CED moved to either side (36 runs more for the "
         "study's points)",
     )
     p.add_argument(
