@@ -52,13 +52,16 @@ from sandcal.pipeline import _calibration_inputs
 GAP_S = 5.0  # runs made within this many seconds of each other form one batch
 
 
-def replay(processed: Path, verify_rounds: int = 3, sand_contact=None):
+def replay(processed: Path, verify_rounds: int = 3, sand_contact=None, beds=False):
     """A finished ``sandcal calibrate --preset fast`` on *processed* (the demo's
     arguments, *verify_rounds*, *sand_contact*), replayed from its run cache
-    with no new run (nothing is written to the cache): its state and settings."""
-    work = Path(tempfile.mkdtemp(prefix="bench_replay_"))  # the simulator's folders
+    with no new run (nothing is written to the cache): its state and settings.
+    *beds*: the simulator keeps *processed*'s settled beds (for a caller that
+    goes on to run), instead of a temp folder's."""
+    work = processed if beds else Path(tempfile.mkdtemp(prefix="bench_replay_"))
     try:
-        shutil.copy(processed / "trendlines.nc", work / "trendlines.nc")
+        if not beds:
+            shutil.copy(processed / "trendlines.nc", work / "trendlines.nc")
         sim, _, targets, settings = _calibration_inputs(
             work,
             "dem",
@@ -78,7 +81,8 @@ def replay(processed: Path, verify_rounds: int = 3, sand_contact=None):
             settings=settings,
         )
     finally:
-        shutil.rmtree(work, ignore_errors=True)
+        if not beds:
+            shutil.rmtree(work, ignore_errors=True)
     return st, settings
 
 

@@ -1,0 +1,93 @@
+"""The CED's error from the DEM's own slopes at a finished calibration's
+answer, the bed height held at its answer (what ``--dem-errors`` with a
+measured bulk density gives), on the lab's campaign.
+
+    PYTHONPATH=src .venv/bin/python benchmarks/bench_dem_slopes.py P \\
+        [--sand-contact CSV] [--verify-rounds 3] [--moistures 2] [--workers 2]
+
+It replays the finished `fast` calibration in ``P`` (``P/cache``: its run
+cache and beds) with no new run, then treats each chosen moisture's bulk
+density as measured at the answer's value and runs the DEM slopes of
+``sandcal.calibrate.dem_slopes`` there (two runs a point, cached in
+``P/cache``, so a stopped benchmark resumes). Printed per moisture: the
+answer's CED and its error as the calibration reported it (the surrogate's,
+with the bulk density calibrated), the error from the DEM's slopes with the
+bulk density held, and each point's slope. The two errors answer different
+questions (the first counts the bed height's freedom, the second does not):
+the second is what a measured bulk density would leave.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+from dataclasses import replace
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+import bench_surrogate as bsu  # noqa: E402
+
+
+def held(st, moistures):
+    """*st* with the bulk density at *moistures* fixed at the answer's (as
+    ``--fixed-bulk-density`` with that value would run it)."""
+    from sandcal.calibrate.surrogate import BULK_STEP
+
+    th = st.theta
+    fixed = {m: BULK_STEP * round(th.bulk[m] / BULK_STEP) for m in moistures if m in th.bulk}
+
+    def drop(t):
+        return replace(t, bulk={m: b for m, b in t.bulk.items() if m not in fixed})
+
+    st.settings = replace(st.settings, bulk_density={**st.settings.bulk_density, **fixed})
+    st.theta = drop(th)
+    st.verified_at = {m: drop(t) for m, t in st.verified_at.items()}
+    return fixed
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("processed", type=Path)
+    ap.add_argument("--sand-contact", default=None, help="the calibration's --sand-contact")
+    ap.add_argument("--verify-rounds", type=int, default=3)
+    ap.add_argument("--moistures", type=float, nargs="+", default=[2.0, 4.0])
+    ap.add_argument("--workers", type=int, default=2)
+    args = ap.parse_args(argv)
+    from sandcal.calibrate.dem_slopes import run_slopes, slope_errors
+    from sandcal.calibrate.uncertainty import honest_errors, parameter_errors
+
+    st, _ = bsu.replay(args.processed, args.verify_rounds, args.sand_contact, beds=True)
+    theta, se, chi = parameter_errors(st)
+    reported, _ = honest_errors(replace_draws(st), theta, se)
+    fixed = held(st, args.moistures)
+    st.wet_open &= set(args.moistures)
+    st.runner.max_runs, st.runner.workers = 10**6, max(1, args.workers)
+    rows = run_slopes(st)
+    dem = slope_errors(st, rows, chi)
+    print(f"DEM noise {st.sigma:.1f} rpm; {st.runner.n_new} new runs")
+    for m in args.moistures:
+        ced, e = theta.ced[m], dem.get(("ced", m), math.nan)
+        print(
+            f"{m:g} %: CED {ced:.0f} J/m^3, bulk density held at {fixed.get(m, math.nan):.0f} "
+            f"kg/m^3 (reduced chi2 {chi.get(m, math.nan):.2f}); today's calibrate (bulk "
+            f"calibrated, surrogate, 40 draws) ± {reported['ced', m]:.0f}; "
+            f"DEM slopes (bulk held) ± {e:.0f} ({100 * e / ced:.0f} %)"
+        )
+        for g, q, s2 in rows.get(m, []):
+            noise = 1e4 * st.sigma * q**0.5
+            print(f"    slope {1e4 * g:7.1f} rpm per 10,000 J/m^3 (noise {noise:.1f}), "
+                  f"point sd {s2**0.5:.1f} rpm")  # fmt: skip
+    return 0
+
+
+def replace_draws(st):
+    """*st* as the calibration ran it: its own ``error_draws`` (the replay's
+    library settings have 0), 40 as ``sandcal calibrate``'s default."""
+    st.settings = replace(st.settings, error_draws=st.settings.error_draws or 40)
+    return st
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
