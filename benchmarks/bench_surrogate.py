@@ -45,7 +45,7 @@ import numpy as np
 from sandcal.calibrate import settings as cal_settings
 from sandcal.calibrate.calibration import search
 from sandcal.calibrate.search import friction
-from sandcal.calibrate.surrogate import RHO_REF, Surrogate
+from sandcal.calibrate.surrogate import CED_SCALE, RHO_REF, Surrogate
 from sandcal.calibrate.uncertainty import prequential_rows
 from sandcal.pipeline import _calibration_inputs
 
@@ -86,11 +86,11 @@ def replay(processed: Path, verify_rounds: int = 3, sand_contact=None, beds=Fals
     return st, settings
 
 
-def tagged_runs(processed: Path, floor: float):
+def tagged_runs(processed: Path, floor: float, verify_rounds: int = 3, sand_contact=None):
     """The cached runs on the replayed calibration's path, with their targets
     and creation times, and the calibration's problem."""
     cal_settings.BED_SCATTER_RPM["fast"] = floor
-    st, settings = replay(processed)
+    st, settings = replay(processed, verify_rounds, sand_contact)
     created = {}
     for f in (processed / "cache" / "runs").glob("*.json"):
         d = json.loads(f.read_text())
@@ -183,6 +183,32 @@ class LocalAnchors(Surrogate):
         return memo[key, ced, bulk]
 
 
+class CedAnchors(Surrogate):
+    """The surrogate with each (moisture, mass) anchor also linear in the CED:
+    the log-ratio of measured to fitted torque ``a + b (w - wm) + c (E - Em)
+    / CED_SCALE``, *c* by least squares on the anchor's runs with a ridge of
+    *ridge* (shrunk towards no CED term), so the CED's effect may differ in
+    sign and size from mass to mass (``dem_slopes.md``: it speeds a barely
+    covered paddle and slows a buried one)."""
+
+    ridge = 1.0
+
+    def _corr(self, group, mass, ced=0.0, bulk=0.0):
+        key = (group, mass) if (group, mass) in self.anchors else (0.0, mass)
+        if key not in self.anchors:
+            return (0.0, 0.0, 0.0, 0.0, 0.0)
+        memo = self.__dict__.setdefault("_memo", {})
+        if key not in memo:
+            v = np.asarray(self.anchors[key], float)
+            w_, r_, x_ = v[:, 0], v[:, 1], v[:, 2] / CED_SCALE
+            X = np.column_stack([np.ones_like(w_), w_ - w_.mean(), x_ - x_.mean()])
+            P = np.diag([0.0, 1.0, self.ridge])  # ridges as _anchor_line's (1 in the slope)
+            coef = np.linalg.solve(X.T @ X + P, X.T @ r_) if w_.size > 1 else [r_[0], 0, 0]
+            memo[key] = (coef, float(w_.mean()), float(x_.mean()), float(w_.min()), float(w_.max()))
+        coef, wm, xm, lo, hi = memo[key]
+        return (float(coef[0] + coef[2] * (ced / CED_SCALE - xm)), float(coef[1]), wm, lo, hi)
+
+
 def _local(**kw):
     return type("Local", (LocalAnchors,), kw)
 
@@ -195,6 +221,8 @@ class FreeG(Surrogate):
 
 
 VARIANTS = {
+    "ced-anchor": CedAnchors,
+    "ced-anchor-ridge4": type("CedAnchors4", (CedAnchors,), {"ridge": 4.0}),
     "g-free": FreeG,
     "current": Surrogate,
     "local": _local(),
@@ -211,12 +239,16 @@ def main(argv=None) -> int:
     ap.add_argument("--floor", type=float, default=cal_settings.BED_SCATTER_RPM["fast"])
     ap.add_argument("--variant", default="current", choices=[*sorted(VARIANTS), "all"])
     ap.add_argument("--json", default=None)
+    ap.add_argument("--verify-rounds", type=int, default=3, help="the calibration's")
+    ap.add_argument("--sand-contact", default=None, help="the calibration's --sand-contact")
     ap.add_argument("--pickle", default=None, help="reuse the replay's runs from this file")
     args = ap.parse_args(argv)
     if args.pickle and Path(args.pickle).exists():
         recs, created, problem, settings = pickle.loads(Path(args.pickle).read_bytes())
     else:
-        recs, created, problem, settings = tagged_runs(args.processed, args.floor)
+        recs, created, problem, settings = tagged_runs(
+            args.processed, args.floor, args.verify_rounds, args.sand_contact
+        )
         if args.pickle:
             Path(args.pickle).write_bytes(pickle.dumps((recs, created, problem, settings)))
     print(f"{len(recs)} cached runs on the replayed path, {len(batches(recs, created))} batches")

@@ -71,3 +71,21 @@ def test_summary_is_the_rms_median_and_max_of_prediction_minus_run(bench):
     assert s["all"]["max_abs"] == pytest.approx(4.0)
     assert s["new bed"]["n"] == 1 and s["new bed"]["rms"] == pytest.approx(3.0)
     assert s["2 %"]["rms"] == pytest.approx(4.0)
+
+
+def test_ced_anchor_recovers_a_ced_slope_of_its_own_sign_per_mass(bench):
+    # anchor rows (w, log-ratio, CED, bulk) whose ratio rises with the CED at one
+    # mass and falls at the other: the correction follows each (shrunk by its ridge)
+    S = object.__new__(bench.CedAnchors)
+    w = np.array([10.0, 20.0, 30.0, 10.0, 20.0, 30.0])
+    ced = np.array([0.0, 0.0, 0.0, 20000.0, 20000.0, 20000.0])
+    S.anchors = {
+        (2.0, 7.5): [(wi, -0.1 * e / 1e4, e, 1300.0) for wi, e in zip(w, ced, strict=True)],
+        (2.0, 12.5): [(wi, 0.2 * e / 1e4, e, 1300.0) for wi, e in zip(w, ced, strict=True)],
+    }
+    for mass, slope in ((7.5, -0.1), (12.5, 0.2)):
+        lo = S._corr(2.0, mass, ced=0.0)[0]
+        hi = S._corr(2.0, mass, ced=20000.0)[0]
+        # least squares with ridge 1 on 6 runs at x = 0 and 2 (sum dx^2 = 6): 6 / 7 of it
+        assert (hi - lo) / 2.0 == pytest.approx(slope * 6.0 / 7.0, rel=1e-9)
+    assert S._corr(4.0, 99.0) == (0.0, 0.0, 0.0, 0.0, 0.0)  # no anchor: no correction
