@@ -33,7 +33,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import pickle
 import shutil
 import sys
@@ -45,7 +44,7 @@ import numpy as np
 from sandcal.calibrate import settings as cal_settings
 from sandcal.calibrate.calibration import search
 from sandcal.calibrate.search import friction
-from sandcal.calibrate.surrogate import CED_SCALE, RHO_REF, Surrogate
+from sandcal.calibrate.surrogate import CED_SCALE, LocalSurrogate, Surrogate
 from sandcal.calibrate.uncertainty import prequential_rows
 from sandcal.pipeline import _calibration_inputs
 
@@ -148,39 +147,7 @@ def summary(rows) -> dict:
     return out
 
 
-class LocalAnchors(Surrogate):
-    """The surrogate with anchors weighted by how near a run's bed is: a run
-    at CED ``E'`` and bulk density ``rho'`` counts for a bed at ``(E, rho)``
-    with the weight ``exp(-d^2/2)``, ``d^2 = (dx/ced_scale)^2 +
-    (du/bulk_scale)^2``, ``x = log(1 + E/1000 J/m^3)``, ``u = log(rho)``; the
-    mean is shrunk towards no correction by *prior* pseudo-runs (a bed far
-    from every run takes the global fit)."""
-
-    ced_scale, bulk_scale, prior = 0.5, 0.1, 0.5
-
-    def _corr(self, group, mass, ced=0.0, bulk=0.0):
-        key = (group, mass) if (group, mass) in self.anchors else (0.0, mass)
-        if key not in self.anchors:
-            return (0.0, 0.0, 0.0, 0.0, 0.0)
-        memo = self.__dict__.setdefault("_memo", {})
-        if (key, ced, bulk) not in memo:
-            v = np.asarray(self.anchors[key], float)
-            w_, r_ = v[:, 0], v[:, 1]
-            dx = (np.log1p(v[:, 2] / 1000.0) - math.log1p(ced / 1000.0)) / self.ced_scale
-            du = (np.log(v[:, 3]) - math.log(bulk if bulk > 0 else RHO_REF)) / self.bulk_scale
-            k = np.exp(-0.5 * (dx**2 + du**2))
-            sk = float(k.sum())
-            wm = float(np.sum(k * w_) / sk) if sk > 0 else float(np.mean(w_))
-            rm = float(np.sum(k * r_) / sk) if sk > 0 else 0.0
-            a = float(np.sum(k * r_) / (sk + self.prior)) if sk + self.prior > 0 else 0.0
-            dw = w_ - wm
-            b = (
-                float(np.sum(k * dw * (r_ - rm)) / (np.sum(k * dw**2) + 1.0))
-                if w_.size > 1
-                else 0.0
-            )
-            memo[key, ced, bulk] = (a, b, wm, float(w_.min()), float(w_.max()))
-        return memo[key, ced, bulk]
+LocalAnchors = LocalSurrogate  # the nearness-weighted anchors, now sandcal's --surrogate local
 
 
 class CedAnchors(Surrogate):

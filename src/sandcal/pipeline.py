@@ -234,6 +234,7 @@ def _calibration_inputs(
     sand_contact=None,
     error_draws=0,
     dem_errors=False,
+    surrogate="global",
 ):
     """The simulator, its kind (or None), the targets and the settings of a calibration."""
     from .calibrate import Settings
@@ -282,6 +283,7 @@ def _calibration_inputs(
         sand_contact=contact,
         error_draws=int(error_draws),
         dem_errors=bool(dem_errors),
+        surrogate=str(surrogate),
     )
     return sim, kind, targets, settings
 
@@ -316,6 +318,7 @@ def calibrate(
     sand_contact: PathLike | None = None,
     error_draws: int = 40,
     dem_errors: bool = False,
+    surrogate: str = "global",
 ) -> CalibrationOutput:
     """Calibrate against ``<processed>/trendlines.nc`` (or *trendlines*).
 
@@ -346,7 +349,8 @@ def calibrate(
     the runs with sand at a moisture it lists take its frictions. *error_draws*
     (default 40) checks the errors by a bootstrap (``Settings.error_draws``);
     *dem_errors* takes the moist CEDs' from the DEM's own slopes where the
-    bulk density is fixed (``Settings.dem_errors``, 2 runs more a moist point).
+    bulk density is fixed (``Settings.dem_errors``, 2 runs more a moist point);
+    *surrogate* picks the one that steers the search (``Settings.surrogate``).
     Writes ``calibration.nc``, ``model_vs_experiment.csv`` and the calibration
     figures under ``figures/`` (unless *figures* is false).
     """
@@ -371,6 +375,7 @@ def calibrate(
         sand_contact=sand_contact,
         error_draws=error_draws,
         dem_errors=dem_errors,
+        surrogate=surrogate,
     )
     sim, kind, targets, settings = _calibration_inputs(
         processed, sim, points=points, moistures=moistures, preset=preset, **inputs

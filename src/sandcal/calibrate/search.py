@@ -19,7 +19,7 @@ from ..seam import SimParams
 from .runner import Record, Runner, make_params
 from .settings import BED_SCATTER_DOF, Settings, omega, soft_l1
 from .staged import chain_requests
-from .surrogate import BULK_STEP, Surrogate
+from .surrogate import BULK_STEP, SURROGATES, Surrogate
 from .targets import Problem
 
 log = logging.getLogger(__name__)
@@ -381,7 +381,8 @@ class State:
     def fit(self, recs):
         """The surrogate and the DEM noise from the runs *recs*."""
         fr = friction(recs, self.problem)
-        S = Surrogate(recs, fr, self.settings.t_stall_guess) if recs else None
+        make = SURROGATES[self.settings.surrogate]
+        S = make(recs, fr, self.settings.t_stall_guess) if recs else None
         return S, dem_noise(recs, self.settings)
 
     def weights(self):

@@ -203,6 +203,11 @@ class Settings:
         answer's bed with the CED moved to either side (36 runs for the
         study's two moist stages), and that error replaces the surrogate's
         (linear or bootstrap). False (the default): the surrogate's.
+    surrogate : str
+        The surrogate that steers the search (``surrogate.SURROGATES``):
+        ``"global"`` (the default: one anchor line per moisture and mass) or
+        ``"local"`` (:class:`~sandcal.calibrate.surrogate.LocalSurrogate`:
+        anchors weighted by how near each run's CED and bulk density are).
     staged : bool
         Run the requests of one round that share a bed (same mass, CED, bulk
         density, seed) as one staged simulation, the drives in increasing
@@ -239,6 +244,7 @@ class Settings:
     sand_contact: dict = field(default_factory=dict)
     error_draws: int = 0
     dem_errors: bool = False
+    surrogate: str = "global"
 
     def bulk_calibrated(self, moisture: float) -> bool:
         """Whether the bulk density at *moisture* is calibrated: a prior centre,

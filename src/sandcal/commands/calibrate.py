@@ -131,6 +131,14 @@ def add_arguments(p):
         "which trusts the surrogate's curvature)",
     )
     p.add_argument(
+        "--surrogate",
+        choices=("global", "local"),
+        default="global",
+        help="the surrogate that steers the search: global (default: one anchor per moisture "
+        "and mass) or local (anchors weighted by how near each run's CED and bulk density "
+        "are; it predicted new runs better on one calibration's path, not on another's)",
+    )
+    p.add_argument(
         "--dem-errors",
         action="store_true",
         help="with --fixed-bulk-density: take the moist CEDs' standard errors from the DEM's "
@@ -243,6 +251,7 @@ def run(args) -> int:
         sand_contact=args.sand_contact,
         error_draws=args.error_draws,
         dem_errors=args.dem_errors,
+        surrogate=args.surrogate,
     )
     if args.dry_run:
         rows = pipeline.calibration_plan(
