@@ -85,15 +85,35 @@ def replay(processed: Path, verify_rounds: int = 3, sand_contact=None, beds=Fals
     return st, settings
 
 
+def created_times(runs: Path) -> dict:
+    """Each cached run's ``created`` time, by key, from a run cache folder."""
+    out = {}
+    for f in runs.glob("*.json"):
+        d = json.loads(f.read_text())
+        out[d["key"]] = np.datetime64(d["created"].replace("+00:00", ""))
+    return out
+
+
+def selfcons_runs(workdir: Path):
+    """As :func:`tagged_runs`, for a finished ``bench_self_consistency.py
+    --workdir`` at its defaults (``bench_error_check.replay``)."""
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    import bench_error_check as bec
+
+    args = argparse.Namespace(workdir=str(workdir), ced=[12000.0, 21000.0],
+                              bulk_truth_factor=0.88, verify_rounds=2, verify_seeds=2)  # fmt: skip
+    st, _ = bec.replay(args)
+    created = created_times(Path(workdir) / "runs")
+    recs = [r for r in st.records() if r.cached and r.key in created and r.tags]
+    return recs, created, st.problem, st.settings
+
+
 def tagged_runs(processed: Path, floor: float, verify_rounds: int = 3, sand_contact=None):
     """The cached runs on the replayed calibration's path, with their targets
     and creation times, and the calibration's problem."""
     cal_settings.BED_SCATTER_RPM["fast"] = floor
     st, settings = replay(processed, verify_rounds, sand_contact)
-    created = {}
-    for f in (processed / "cache" / "runs").glob("*.json"):
-        d = json.loads(f.read_text())
-        created[d["key"]] = np.datetime64(d["created"].replace("+00:00", ""))
+    created = created_times(processed / "cache" / "runs")
     recs = [r for r in st.records() if r.cached and r.key in created and r.tags]
     return recs, created, st.problem, settings
 
@@ -209,12 +229,19 @@ def main(argv=None) -> int:
     ap.add_argument("--verify-rounds", type=int, default=3, help="the calibration's")
     ap.add_argument("--sand-contact", default=None, help="the calibration's --sand-contact")
     ap.add_argument("--pickle", default=None, help="reuse the replay's runs from this file")
+    ap.add_argument(
+        "--selfcons",
+        action="store_true",
+        help="PROCESSED is a finished bench_self_consistency.py --workdir (its defaults)",
+    )
     args = ap.parse_args(argv)
     if args.pickle and Path(args.pickle).exists():
         recs, created, problem, settings = pickle.loads(Path(args.pickle).read_bytes())
     else:
-        recs, created, problem, settings = tagged_runs(
-            args.processed, args.floor, args.verify_rounds, args.sand_contact
+        recs, created, problem, settings = (
+            selfcons_runs(args.processed)
+            if args.selfcons
+            else tagged_runs(args.processed, args.floor, args.verify_rounds, args.sand_contact)
         )
         if args.pickle:
             Path(args.pickle).write_bytes(pickle.dumps((recs, created, problem, settings)))

@@ -287,7 +287,8 @@ class LocalSurrogate(Surrogate):
     may then differ from mass to mass, as the DEM's do (the CED speeds a
     barely covered paddle and slows a buried one: ``benchmarks/dem_slopes.md``).
     It predicted new runs better on step 20's path (29.0 against 38.7 rpm RMS),
-    not on step 17's (``benchmarks/surrogate.md``)."""
+    not on step 17's (34.4 against 33.7) nor on the self-consistency
+    campaign's (83.1 against 75.0; ``benchmarks/surrogate.md``)."""
 
     ced_scale, bulk_scale, prior = 0.5, 0.1, 0.5
 

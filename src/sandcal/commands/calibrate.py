@@ -136,7 +136,7 @@ def add_arguments(p):
         default="global",
         help="the surrogate that steers the search: global (default: one anchor per moisture "
         "and mass) or local (anchors weighted by how near each run's CED and bulk density "
-        "are; it predicted new runs better on one calibration's path, not on another's)",
+        "are; it predicted new runs better on one of three calibrations' paths)",
     )
     p.add_argument(
         "--dem-errors",
