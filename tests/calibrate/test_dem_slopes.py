@@ -47,7 +47,9 @@ def test_slope_noise_factor_and_jumps():
     assert g == pytest.approx(-20.0 / 10000.0)
     assert q == pytest.approx(2 * (0.5 / 5000) ** 2)  # var = sigma^2 (w1^2 + w2^2)
     assert slope([(-0.5 / 5000, 12.0), (0.5 / 5000, 0.0)]) is None  # stall on one side
-    assert slope([(-0.5 / 5000, 0.0), (0.5 / 5000, 0.0)]) == (0.0, q)
+    # stalled in every run: no slope, and no run noise to take off (a 0 with the
+    # correction would count as negative information)
+    assert slope([(-0.5 / 5000, 0.0), (0.5 / 5000, 0.0)]) is None
 
 
 def test_error_takes_off_the_slopes_own_noise():

@@ -23,7 +23,8 @@ mean of (``State.weights``), ``F`` at least 0 (none: no error), the drive held
 at the answer (the dry stage sets it), and the error scaled as the linear
 ones are by ``sqrt(max(1, reduced chi^2))`` of the stage. A point whose runs
 mix a stalled paddle and a turning one is left out (a jump carries no linear
-information, and must not decide the fit on its own).
+information, and must not decide the fit on its own), and so is one stalled
+in every run (it has no slope, nor the noise the correction takes off).
 
 Only where the bulk density is not calibrated. Where it is, the CED and the
 bed height trade along a valley, the CED's error rests on how little the
@@ -64,8 +65,9 @@ def stencil(x0: float, h: float, lo: float = 0.0) -> list[tuple[float, float]]:
 def slope(values: list[tuple[float, float]]) -> tuple[float, float] | None:
     """The derivative ``sum w rpm`` from ``(weight, rpm)`` pairs and its noise
     factor ``sum w^2`` (its variance over the DEM noise's); None for a stencil
-    that mixes a stalled paddle and a turning one (a jump, not a slope)."""
-    if len({r <= 0.0 for _, r in values}) > 1:
+    that mixes a stalled paddle and a turning one (a jump, not a slope) and
+    for one stalled in every run (no slope, and no noise to take off either)."""
+    if any(r <= 0.0 for _, r in values):
         return None
     return sum(w * r for w, r in values), sum(w * w for w, _ in values)
 
