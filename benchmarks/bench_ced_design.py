@@ -134,10 +134,7 @@ def main(argv=None) -> int:
     ap.add_argument("--sand-contact", default=None, help="that calibration's --sand-contact")
     ap.add_argument("--beds", type=int, default=4, help="bed seeds a point in the designs")
     ap.add_argument("--extra-masses", type=float, nargs="*", default=[8.75, 11.25])
-    ap.add_argument("--ced", type=float, nargs=2, default=[12000.0, 21000.0])
-    ap.add_argument("--bulk-truth-factor", type=float, default=0.88)
-    ap.add_argument("--verify-rounds", type=int, default=2)
-    ap.add_argument("--verify-seeds", type=int, default=2)
+    bec.add_replay_arguments(ap)
     args = ap.parse_args(argv)
     if (args.workdir is None) == (args.processed is None):
         ap.error("give a self-consistency workdir or --processed, one of them")

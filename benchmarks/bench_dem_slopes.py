@@ -60,7 +60,9 @@ def main(argv=None) -> int:
 
     st, _ = bsu.replay(args.processed, args.verify_rounds, args.sand_contact, beds=True)
     theta, se, chi = parameter_errors(st)
-    reported, _ = honest_errors(replace_draws(st), theta, se)
+    # the errors today's calibrate reports: its 40 draws (the replay's library settings have 0)
+    st.settings = replace(st.settings, error_draws=40)
+    reported, _ = honest_errors(st, theta, se)
     fixed = held(st, args.moistures)
     st.wet_open &= set(args.moistures)
     st.runner.max_runs, st.runner.workers = 10**6, max(1, args.workers)
@@ -80,13 +82,6 @@ def main(argv=None) -> int:
             print(f"    slope {1e4 * g:7.1f} rpm per 10,000 J/m^3 (noise {noise:.1f}), "
                   f"point sd {s2**0.5:.1f} rpm")  # fmt: skip
     return 0
-
-
-def replace_draws(st):
-    """*st* as the calibration ran it: its own ``error_draws`` (the replay's
-    library settings have 0), 40 as ``sandcal calibrate``'s default."""
-    st.settings = replace(st.settings, error_draws=st.settings.error_draws or 40)
-    return st
 
 
 if __name__ == "__main__":

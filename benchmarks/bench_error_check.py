@@ -77,15 +77,28 @@ def flat(theta) -> dict:
     return out
 
 
+def add_replay_arguments(ap) -> None:
+    """The benchmark's arguments that :func:`replay` reads, with its defaults."""
+    ap.add_argument("--ced", type=float, nargs=2, default=[12000.0, 21000.0])
+    ap.add_argument("--bulk-truth-factor", type=float, default=0.88)
+    ap.add_argument("--verify-rounds", type=int, default=2)
+    ap.add_argument("--verify-seeds", type=int, default=2)
+
+
+def replay_defaults(workdir) -> argparse.Namespace:
+    """:func:`replay`'s arguments for *workdir* with the benchmark's defaults."""
+    ap = argparse.ArgumentParser()
+    ap.add_argument("workdir")
+    add_replay_arguments(ap)
+    return ap.parse_args([str(workdir)])
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("workdir", help="the --workdir of a finished bench_self_consistency.py")
     ap.add_argument("--draws", type=int, default=40)
     ap.add_argument("--surrogate-rpm", type=float, nargs="+", default=[20.0])
-    ap.add_argument("--ced", type=float, nargs=2, default=[12000.0, 21000.0])
-    ap.add_argument("--bulk-truth-factor", type=float, default=0.88)
-    ap.add_argument("--verify-rounds", type=int, default=2)
-    ap.add_argument("--verify-seeds", type=int, default=2)
+    add_replay_arguments(ap)
     args = ap.parse_args(argv)
     from sandcal.calibrate.uncertainty import bootstrap_errors, parameter_errors, prequential_error
 

@@ -100,9 +100,7 @@ def selfcons_runs(workdir: Path):
     sys.path.insert(0, str(Path(__file__).resolve().parent))
     import bench_error_check as bec
 
-    args = argparse.Namespace(workdir=str(workdir), ced=[12000.0, 21000.0],
-                              bulk_truth_factor=0.88, verify_rounds=2, verify_seeds=2)  # fmt: skip
-    st, _ = bec.replay(args)
+    st, _ = bec.replay(bec.replay_defaults(workdir))
     created = created_times(Path(workdir) / "runs")
     recs = [r for r in st.records() if r.cached and r.key in created and r.tags]
     return recs, created, st.problem, st.settings

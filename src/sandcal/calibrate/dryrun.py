@@ -246,7 +246,7 @@ def _slope_rows(problem, theta, sim, settings: Settings) -> list[dict]:
     for t in problem.targets:
         if t.mass > 0 and t.moisture > 0 and not settings.bulk_calibrated(t.moisture):
             key = (t.moisture, t.mass, t.point)
-            rows += [_row("dem slopes", key, settings.seed, theta, sim, settings)] * 2
+            rows += [_row("dem slopes", key, settings.seed, theta, sim, settings) for _ in "+-"]
     return rows
 
 

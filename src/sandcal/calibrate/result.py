@@ -234,8 +234,8 @@ def assemble(st: State, wall_s: float, study=None):
     theta, se, chi = parameter_errors(st)
     se, surrogate_error = honest_errors(st, theta, se)
     surrogate_se = dict(se)
-    if st.dem_slopes:  # Settings.dem_errors: the DEM's own slopes replace the surrogate's
-        se.update(slope_errors(st, st.dem_slopes, chi))
+    dem_se = slope_errors(st, st.dem_slopes, chi)  # Settings.dem_errors; {} without it
+    se.update(dem_se)  # the DEM's own slopes replace the surrogate's
     at_bound = flag_undefined(theta, se, st.settings)
     upper = ced_upper_limits(st, theta, chi)
     pts = np.array(pr.points)
@@ -284,10 +284,10 @@ def assemble(st: State, wall_s: float, study=None):
     ds.attrs.update(_attrs(st, table["difference"], recs, at_bound, chi, fits, wall_s, study))
     # the surrogate's prequential error that the errors count (Settings.error_draws), by moisture
     ds.attrs["surrogate_error_rpm"] = json.dumps({f"{m:g}": v for m, v in surrogate_error.items()})
-    if st.dem_slopes:  # the errors the DEM slopes replaced, and theirs
+    if dem_se:  # the errors the DEM slopes replaced, and theirs
         ds.attrs["dem_slope_errors"] = json.dumps(
-            {f"{n} {m:g}": {"dem": se[n, m], "surrogate": surrogate_se[n, m]}
-             for n, m in sorted(se) if n in ("ced", "bulk") and m > 0 and (n, m) in surrogate_se}
+            {f"{n} {m:g}": {"dem": v, "surrogate": surrogate_se[n, m]}
+             for (n, m), v in sorted(dem_se.items())}
         )  # fmt: skip
     return ds
 

@@ -166,8 +166,7 @@ def summary(ds: xr.Dataset) -> str:
         lines.append(
             "moist errors from the DEM's own slopes (--dem-errors), in place of the surrogate's: "
             + ", ".join(
-                f"{k.replace('ced', 'CED').replace('bulk', 'bulk density')} %: "
-                f"± {v['dem']:.4g} (surrogate ± {v['surrogate']:.4g})"
+                f"{k.replace('ced', 'CED')} %: ± {v['dem']:.4g} (surrogate ± {v['surrogate']:.4g})"
                 for k, v in slopes.items()
             )
         )
