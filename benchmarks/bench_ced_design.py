@@ -24,8 +24,11 @@ the only one); and extra masses between the campaign's (their lab error taken
 as the mean of the moisture's other points at that pressure).
 
 The gradients are the surrogate's, by central differences. A pair whose two
-sides straddle a stall (one 0 rpm, one turning) gives no gradient: a response
-that jumps carries no linear information, and must not decide the fit. The
+sides straddle a stall (one 0 rpm, one turning) gives no gradient (NaN): a
+response that jumps carries no linear information, and must not decide the
+fit. Such a point is left out whole from the two-parameter bounds (keeping its
+other component would make it a measurement of one parameter alone), and from
+the one-parameter ones where its CED step straddles. The
 surrogate is steeper in bed height than the DEM (``docs/calibration.md``, "Are
 the errors honest?"), so each figure is a lower bound of what the DEM would
 give: a design that misses 25 % here misses it there too.
@@ -48,7 +51,7 @@ import bench_surrogate as bsu  # noqa: E402
 
 def gradient(S, theta, moisture, mass, point, h_ced, h_bulk):
     """d rpm / d(CED, bulk density) of surrogate *S* at *theta* [rpm m^3/J,
-    rpm m^3/kg]; 0 for a side that straddles a stall."""
+    rpm m^3/kg]; NaN for a component whose two sides straddle a stall."""
     ced, bulk = theta.ced[moisture], theta.bulk[moisture]
     period, t_stall = theta.period[point], theta.t_stall[point]
 
@@ -61,7 +64,7 @@ def gradient(S, theta, moisture, mass, point, h_ced, h_bulk):
         ((ced, bulk + h_bulk), (ced, bulk - h_bulk), 2 * h_bulk),
     ):
         r1, r2 = rpm(e1, b1), rpm(e2, b2)
-        out.append(0.0 if (r1 <= 0.0) != (r2 <= 0.0) else (r1 - r2) / h)
+        out.append(math.nan if (r1 <= 0.0) != (r2 <= 0.0) else (r1 - r2) / h)
     return np.array(out)
 
 
@@ -69,9 +72,13 @@ def ced_se(rows, sigma_dem, beds, prior_sd):
     """The Cramér-Rao bound on the CED's se from *rows* ``(gradient, lab se,
     beds run)``, each point's DEM noise that of a mean over *beds* beds (None:
     the beds the calibration ran; 0: no DEM noise); *prior_sd* None: the bulk
-    density known (a one-parameter problem)."""
+    density known (a one-parameter problem). A row with a NaN component (a
+    step across a stall) is left out: whole in two parameters, by its CED
+    component in one."""
     F = np.zeros((2, 2))
     for g, se, n in rows:
+        if np.isnan(g[0]) or (prior_sd is not None and np.isnan(g[1])):
+            continue
         k = n if beds is None else beds
         var = se**2 + (sigma_dem**2 / k if k else 0.0)
         F += np.outer(g, g) / var
@@ -106,9 +113,10 @@ def designs(st, theta, moisture, beds, extra_masses):
         ((1e4, "a CED step of", "J/m^3"), (100.0, "a bulk-density step of", "kg/m^3"))
     ):
         d = np.abs(g[:, j]) * step
-        rms = math.sqrt(np.mean(d**2))
+        d = d[~np.isnan(d)]
+        rms, top = (math.sqrt(np.mean(d**2)), d.max()) if d.size else (math.nan, math.nan)
         print(f"  {what} {step:g} {unit} moves its {d.size} points by RMS {rms:.1f} rpm, "
-              f"at most {d.max():.1f} (the surrogate)")  # fmt: skip
+              f"at most {top:.1f} (the surrogate)")  # fmt: skip
     tag = "+" + "/".join(f"{m:g}" for m in extra_masses) + " kg"
     return {
         "as calibrated (its beds, bulk prior)": ced_se(rows, sig, None, prior),

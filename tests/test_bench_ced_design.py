@@ -43,8 +43,25 @@ def test_gradient_is_the_surrogate_slope_and_one_sided_at_zero_ced(bench):
 
 def test_a_step_across_a_stall_carries_no_gradient(bench):
     g = bench.gradient(Linear(stall_ced=12300.0), _theta(12000.0), 2.0, 7.5, 300.0, 600.0, 11.0)
-    assert g[0] == 0.0  # one side turns, the other stalls: a jump, not a slope
+    assert math.isnan(g[0])  # one side turns, the other stalls: a jump, not a slope
     assert g[1] == pytest.approx(0.05, rel=1e-9)  # the bulk steps stay on the turning side
+
+
+def test_a_point_with_a_step_across_a_stall_is_left_out_whole_in_two_parameters(bench):
+    sigma, prior = 8.2, 50.0
+    good = [(np.array([2e-3, 0.3]), 6.0, 2), (np.array([1e-3, -0.2]), 8.0, 2)]
+    jumped = (np.array([math.nan, 0.4]), 7.0, 2)  # its CED step straddles a stall
+    # two parameters: the bulk component alone must not sharpen the CED
+    assert bench.ced_se(good + [jumped], sigma, None, prior) == pytest.approx(
+        bench.ced_se(good, sigma, None, prior), rel=1e-12
+    )
+    # the bulk step straddles: out of the 2-D bound, but its CED slope counts in 1-D
+    half = (np.array([5e-4, math.nan]), 7.0, 2)
+    assert bench.ced_se(good + [half], sigma, None, prior) == pytest.approx(
+        bench.ced_se(good, sigma, None, prior), rel=1e-12
+    )
+    want = 1.0 / math.sqrt(sum(g[0] ** 2 / (se**2 + sigma**2 / 2) for g, se, _ in good + [half]))
+    assert bench.ced_se(good + [half], sigma, None, None) == pytest.approx(want, rel=1e-12)
 
 
 def test_bound_with_the_bulk_density_known_is_sigma_over_root_sum_of_slopes(bench):
