@@ -43,6 +43,8 @@ from pathlib import Path
 
 import numpy as np
 
+from sandcal.calibrate.settings import is_stalled
+
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import bench_error_check as bec  # noqa: E402
@@ -64,7 +66,7 @@ def gradient(S, theta, moisture, mass, point, h_ced, h_bulk):
         ((ced, bulk + h_bulk), (ced, bulk - h_bulk), 2 * h_bulk),
     ):
         r1, r2 = rpm(e1, b1), rpm(e2, b2)
-        out.append(math.nan if (r1 <= 0.0) != (r2 <= 0.0) else (r1 - r2) / h)
+        out.append(math.nan if is_stalled(r1) != is_stalled(r2) else (r1 - r2) / h)
     return np.array(out)
 
 

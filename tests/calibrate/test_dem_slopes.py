@@ -50,6 +50,21 @@ def test_slope_noise_factor_and_jumps():
     # stalled in every run: no slope, and no run noise to take off (a 0 with the
     # correction would count as negative information)
     assert slope([(-0.5 / 5000, 0.0), (0.5 / 5000, 0.0)]) is None
+    # the DEM's stalled runs end at a few 1e-7 rpm, not at 0 (step 20's
+    # 12.5 kg / 300 kPa at 38,473 J/m^3: 2.7e-7 rpm): still a stall
+    assert slope([(-0.5 / 5000, 33.08), (0.5 / 5000, 2.7e-7)]) is None
+    assert slope([(-0.5 / 5000, 5.7e-7), (0.5 / 5000, 2.7e-7)]) is None
+    # a slow paddle that turns is not one: 0.01 rpm is 1e-3 rad/s
+    assert slope([(-0.5 / 5000, 0.01), (0.5 / 5000, 5.0)]) is not None
+
+
+def test_stalled_is_the_surrogates_stall_threshold():
+    from sandcal.calibrate.settings import RAD_PER_RPM, STALL_OMEGA, is_stalled
+
+    assert is_stalled(0.0) and is_stalled(2.7e-7)
+    assert is_stalled(STALL_OMEGA / RAD_PER_RPM) and not is_stalled(
+        1.01 * STALL_OMEGA / RAD_PER_RPM
+    )
 
 
 def test_error_takes_off_the_slopes_own_noise():

@@ -47,6 +47,8 @@ import logging
 import math
 from dataclasses import replace
 
+from .settings import is_stalled
+
 log = logging.getLogger(__name__)
 
 CED_STEP_MIN = 5000.0  # the least CED step h [J/m^3]
@@ -67,7 +69,7 @@ def slope(values: list[tuple[float, float]]) -> tuple[float, float] | None:
     factor ``sum w^2`` (its variance over the DEM noise's); None for a stencil
     that mixes a stalled paddle and a turning one (a jump, not a slope) and
     for one stalled in every run (no slope, and no noise to take off either)."""
-    if any(r <= 0.0 for _, r in values):
+    if any(is_stalled(r) for _, r in values):
         return None
     return sum(w * r for w, r in values), sum(w * w for w, _ in values)
 

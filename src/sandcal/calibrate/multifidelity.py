@@ -44,7 +44,7 @@ from . import spec
 from .result import assemble
 from .runner import Record, RunCache, Runner
 from .search import State, dem_noise
-from .settings import Settings, omega
+from .settings import Settings, is_stalled, omega
 from .surrogate import Surrogate, stalled_runs
 
 log = logging.getLogger(__name__)
@@ -60,7 +60,7 @@ def log_ratio(rec: Record, coarse: Surrogate, group) -> tuple[float, bool]:
     the stall torque)."""
     p = rec.params
     w = omega(rec.result.rpm)
-    if w <= 1e-6:
+    if is_stalled(rec.result.rpm):
         t_c = coarse.torque0(group, p.mass, p.ced, p.bulk_density)
         return math.log(p.t_stall / max(t_c, 1e-300)), True
     t_f = rec.result.sand_torque

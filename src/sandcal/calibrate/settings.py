@@ -64,6 +64,16 @@ def omega(rpm):
     return rpm * RAD_PER_RPM
 
 
+STALL_OMEGA = 1e-6  # a run whose shaft turns slower than this [rad/s] stalled
+
+
+def is_stalled(rpm) -> bool:
+    """Whether a run's steady *rpm* [1/min] is a stalled paddle. The DEM's
+    stalled runs end at a few 1e-7 rpm, not at 0, so a test ``rpm <= 0``
+    takes them for turning ones."""
+    return omega(rpm) <= STALL_OMEGA
+
+
 @dataclass
 class Settings:
     """Knobs of the search.

@@ -24,7 +24,7 @@ import math
 import numpy as np
 
 from .runner import Record
-from .settings import RAD_PER_RPM, omega
+from .settings import RAD_PER_RPM, is_stalled, omega
 
 M_REF = 10.0  # reference mass of the surrogate [kg]
 CED_SCALE = 1.0e4  # CED scale of the surrogate [J/m^3]
@@ -58,7 +58,7 @@ def stalled_runs(records: list[Record]) -> list:
     return [
         (r.params.mass, r.params.ced, _bulk(r.params.bulk_density), r.params.t_stall)
         for r in records
-        if r.ok and r.params.mass > 0 and omega(r.result.rpm) <= 1e-6 and not r.replicate_of
+        if r.ok and r.params.mass > 0 and is_stalled(r.result.rpm) and not r.replicate_of
     ]
 
 
