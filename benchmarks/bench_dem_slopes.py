@@ -54,6 +54,11 @@ def main(argv=None) -> int:
     ap.add_argument("--verify-rounds", type=int, default=3)
     ap.add_argument("--moistures", type=float, nargs="+", default=[2.0, 4.0])
     ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument(
+        "--polish",
+        action="store_true",
+        help="then move each CED to where the DEM's stencil runs fit best and run its points there",
+    )
     args = ap.parse_args(argv)
     from sandcal.calibrate.dem_slopes import run_slopes, slope_errors
     from sandcal.calibrate.uncertainty import honest_errors, parameter_errors
@@ -81,7 +86,63 @@ def main(argv=None) -> int:
             noise = 1e4 * st.sigma * q**0.5
             print(f"    slope {1e4 * g:7.1f} rpm per 10,000 J/m^3 (noise {noise:.1f}), "
                   f"point sd {s2**0.5:.1f} rpm")  # fmt: skip
+    if args.polish:
+        polish(st, args.moistures)
     return 0
+
+
+def _pooled_rpm(st, key):
+    runs = st.seed_runs(key)[0]
+    return sum(r.result.rpm for r in runs) / len(runs) if runs else math.nan
+
+
+def polish(st, moistures):
+    """``sandcal.calibrate.dem_slopes.polish`` at the held bed (``--dem-polish``):
+    each moisture's CED moved to where its points' stencil runs, interpolated,
+    fit best, its points run there (cached); printed: the fit before and
+    after, per point and over all points."""
+    from sandcal.calibrate import dem_slopes as ds
+
+    targets = {(t.moisture, t.mass, t.point): t for t in st.problem.targets}
+    model = {k: _pooled_rpm(st, k) for k in targets if k in st.active}
+    _overall(model, targets, "the answer")
+    plan = ds._plan(st, every=True)
+    st.run([(p, set(), ds.STAGE) for _, runs in plan for p, _ in runs], desc="DEM slopes")
+    profiles = {m: ds.profile_points(st, m, plan) for m in moistures}
+    moves = ds.polish(st)
+    for m in moistures:
+        v = moves.get(m)
+        if v is None:
+            print(f"\n{m:g} %: not moved (the runs fit best at the answer, or a run is missing)")
+            continue
+        print(f"\n{m:g} %: the CED moved from {v['from']:.0f} to {v['to']:.0f} J/m^3, "
+              f"{'kept' if v['kept'] else 'not kept'} (the stencil's runs, interpolated; "
+              f"bulk density and drive held); chi-square of its runs {v['chi2_before']:.1f} "
+              f"-> {v['chi2_after']:.1f}")  # fmt: skip
+        print("    mass  point      lab   answer  interp.   at new   (rpm)")
+        sums = {"answer": 0.0, "interp": 0.0, "new": 0.0}
+        for key, xs, ys, y, _ in profiles[m]:
+            th = st.verified_at.get(m, st.theta)
+            new = replace(th, ced={**th.ced, m: v["to"]})
+            rec = st.record_at(new.params(*key, st.settings.seed, *st.settings.run_inputs(m)))
+            vals = {"answer": model[key], "interp": ds.interpolate(xs, ys, v["to"]),
+                    "new": rec.result.rpm}  # fmt: skip
+            for k, x in vals.items():
+                sums[k] += (x - y) ** 2
+            if v["kept"]:
+                model[key] = rec.result.rpm
+            print(f"    {key[1]:4g} {key[2]:6g} {y:8.1f} {vals['answer']:8.1f} "
+                  f"{vals['interp']:8.1f} {vals['new']:8.1f}")  # fmt: skip
+        rms = [math.sqrt(x / len(profiles[m])) for x in sums.values()]
+        print(f"    RMS over its {len(profiles[m])} points: answer {rms[0]:.1f}, "
+              f"interpolated {rms[1]:.1f}, run {rms[2]:.1f} rpm")  # fmt: skip
+    _overall(model, targets, "polished")
+
+
+def _overall(model, targets, what):
+    d = [model[k] - t.rpm for k, t in targets.items() if k in model]
+    print(f"{what}, over all {len(d)} points: RMS {math.sqrt(sum(x * x for x in d) / len(d)):.1f}"
+          f" rpm, max {max(abs(x) for x in d):.1f} rpm")  # fmt: skip
 
 
 if __name__ == "__main__":

@@ -234,6 +234,7 @@ def _calibration_inputs(
     sand_contact=None,
     error_draws=0,
     dem_errors=False,
+    dem_polish=False,
     surrogate="global",
 ):
     """The simulator, its kind (or None), the targets and the settings of a calibration."""
@@ -283,6 +284,7 @@ def _calibration_inputs(
         sand_contact=contact,
         error_draws=int(error_draws),
         dem_errors=bool(dem_errors),
+        dem_polish=bool(dem_polish),
         surrogate=str(surrogate),
     )
     return sim, kind, targets, settings
@@ -318,6 +320,7 @@ def calibrate(
     sand_contact: PathLike | None = None,
     error_draws: int = 40,
     dem_errors: bool = False,
+    dem_polish: bool = False,
     surrogate: str = "global",
 ) -> CalibrationOutput:
     """Calibrate against ``<processed>/trendlines.nc`` (or *trendlines*).
@@ -350,6 +353,7 @@ def calibrate(
     (default 40) checks the errors by a bootstrap (``Settings.error_draws``);
     *dem_errors* takes the moist CEDs' from the DEM's own slopes where the
     bulk density is fixed (``Settings.dem_errors``, 2 runs more a moist point);
+    *dem_polish* moves them to where the DEM's runs fit best (``Settings.dem_polish``);
     *surrogate* picks the one that steers the search (``Settings.surrogate``).
     Writes ``calibration.nc``, ``model_vs_experiment.csv`` and the calibration
     figures under ``figures/`` (unless *figures* is false).
@@ -359,24 +363,13 @@ def calibrate(
 
     processed = Path(processed)
     inputs = dict(
-        trendlines=trendlines,
-        mpi_ranks=mpi_ranks,
-        t_stall_guess=t_stall_guess,
-        max_runs=max_runs,
-        seed=seed,
-        bulk_density=bulk_density,
-        calibrate_bulk=calibrate_bulk,
-        calibrate_dry_bulk=calibrate_dry_bulk,
-        staged=staged,
-        verify_rounds=verify_rounds,
-        verify_seeds=verify_seeds,
-        model_config_file=model_config_file,
-        precision=precision,
-        sand_contact=sand_contact,
-        error_draws=error_draws,
-        dem_errors=dem_errors,
-        surrogate=surrogate,
-    )
+        trendlines=trendlines, mpi_ranks=mpi_ranks, t_stall_guess=t_stall_guess,
+        max_runs=max_runs, seed=seed, bulk_density=bulk_density, calibrate_bulk=calibrate_bulk,
+        calibrate_dry_bulk=calibrate_dry_bulk, staged=staged, verify_rounds=verify_rounds,
+        verify_seeds=verify_seeds, model_config_file=model_config_file, precision=precision,
+        sand_contact=sand_contact, error_draws=error_draws, dem_errors=dem_errors,
+        dem_polish=dem_polish, surrogate=surrogate,
+    )  # fmt: skip
     sim, kind, targets, settings = _calibration_inputs(
         processed, sim, points=points, moistures=moistures, preset=preset, **inputs
     )

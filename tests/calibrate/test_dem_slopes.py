@@ -13,8 +13,13 @@ from sandcal.calibrate.calibration import search
 from sandcal.calibrate.dem_slopes import (
     CED_STEP_MIN,
     CED_STEP_REL,
+    POLISH_STAGE,
     STAGE,
     ced_error,
+    derivative_weights,
+    interpolate,
+    polish,
+    profile_minimum,
     slope,
     slope_errors,
     stencil,
@@ -175,3 +180,158 @@ def test_cli_dem_errors(standin_cli, capsys):
         assert json.loads(ds.attrs["settings"])["dem_errors"] is True
         assert json.loads(ds.attrs["dem_slope_errors"])
         assert STAGE in set(ds["sim_stage"].values)
+
+
+def test_interpolate_is_the_parabola_through_the_three_runs():
+    xs = [12824.3, 25648.5, 38472.8]
+    f = lambda x: 150.0 + 2e-3 * x - 6e-8 * x * x  # noqa: E731
+    ys = [f(x) for x in xs]
+    for x in (12824.3, 17000.0, 25648.5, 31000.0, 38472.8):
+        assert interpolate(xs, ys, x) == pytest.approx(f(x), rel=1e-12)
+    # a parabola below 0 is a stalled paddle, 0 rpm
+    assert interpolate([0.0, 1.0, 2.0], [10.0, 1.0, 10.0], 1.0) == pytest.approx(1.0)
+    assert interpolate([0.0, 1.0, 2.0], [10.0, -5.0, 10.0], 1.0) == 0.0
+
+
+def test_interpolate_is_piecewise_linear_across_a_stall():
+    # step 20's 12.5 kg / 300 kPa: turning at 12,824, stalled at the answer and above
+    xs, ys = [12824.3, 25648.5, 38472.8], [33.08, 5.7e-7, 2.7e-7]
+    mid = 0.5 * (xs[0] + xs[1])
+    assert interpolate(xs, ys, mid) == pytest.approx(0.5 * (33.08 + 5.7e-7), rel=1e-9)
+    assert interpolate(xs, ys, 30000.0) == pytest.approx(
+        5.7e-7 + (2.7e-7 - 5.7e-7) * (30000.0 - xs[1]) / (xs[2] - xs[1])
+    )
+
+
+def test_profile_minimum_finds_the_weighted_least_squares_ced():
+    # rpm linear in the CED at each point, slopes of either sign: the chi-square
+    # minimum is sum(g (y - a) / s2) / sum(g^2 / s2), found to the grid's spacing
+    xs = [10000.0, 20000.0, 30000.0]
+    lines = ((100.0, 2e-3, 131.0, 9.0), (80.0, -1e-3, 62.0, 16.0), (50.0, 4e-3, 128.0, 25.0))
+    pts = [(xs, [a + g * x for x in xs], y, s2) for a, g, y, s2 in lines]
+    want = sum(g * (y - a) / s2 for a, g, y, s2 in lines) / sum(g * g / s2 for a, g, _, s2 in lines)
+    best, chi = profile_minimum(pts, n_grid=20001)
+    assert best == pytest.approx(want, abs=(xs[-1] - xs[0]) / 20000)
+    assert chi == pytest.approx(sum((a + g * best - y) ** 2 / s2 for a, g, y, s2 in lines))
+    # the minimum stays within the runs' span: no extrapolation
+    far = [(xs, [100.0 + 1e-3 * x for x in xs], 500.0, 1.0)]
+    assert profile_minimum(far)[0] == xs[-1]
+
+
+def test_derivative_weights_are_exact_for_a_parabola_and_central_at_the_centre():
+    f = lambda x: 3.0 - 2e-3 * x + 4e-8 * x * x  # noqa: E731
+    df = lambda x: -2e-3 + 8e-8 * x  # noqa: E731
+    xs = [12000.0, 24000.0, 36000.0]
+    for x in (12000.0, 17000.0, 24000.0, 36000.0):
+        w = derivative_weights(xs, x)
+        assert sum(wk * f(xk) for wk, xk in zip(w, xs, strict=True)) == pytest.approx(df(x))
+    # at the centre: the central difference, and stencil() gives it unchanged
+    assert derivative_weights(xs, 24000.0) == pytest.approx([-0.5 / 12000, 0.0, 0.5 / 12000])
+    assert stencil(24000.0, 12000.0, at=24000.0) == stencil(24000.0, 12000.0)
+    moved = stencil(24000.0, 12000.0, at=17000.0)  # a polished answer: all three runs
+    assert [x for x, _ in moved] == xs
+    assert sum(w * f(x) for x, w in moved) == pytest.approx(df(17000.0))
+
+
+def _verified_standin(**kw):
+    from dataclasses import replace
+
+    targets = make_targets(StandIn(), seed=0)
+    st, _ = search(targets, StandIn(), settings=Settings(verify_rounds=1, max_runs=10**4, **kw))
+    assert st.theta_fixed
+    return st, replace
+
+
+def test_polish_brings_a_ced_moved_off_the_answer_back_and_keeps_it():
+    st, replace = _verified_standin()
+    truth = st.theta.ced[2.0]
+    wrong = 1.4 * truth
+    # the answer moved off: its points run there (as a verification would)
+    st.theta = replace(st.theta, ced={**st.theta.ced, 2.0: wrong})
+    st.verified_at = {m: replace(t, ced={**t.ced, 2.0: wrong}) for m, t in st.verified_at.items()}
+    moves = polish(st)
+    got = moves[2.0]
+    assert got["from"] == pytest.approx(wrong) and got["kept"]
+    assert got["chi2_after"] < got["chi2_before"]
+    assert abs(got["to"] - truth) < 0.25 * abs(wrong - truth)  # most of the way back
+    assert st.theta.ced[2.0] == got["to"] == st.verified_at.get(2.0, st.theta).ced[2.0]
+    # the table is the polish's runs: each 2 % point's closest run is at the new CED
+    for key in (k for k in st.active if k[0] == 2.0 and k[1] > 0):
+        runs, drift = st.seed_runs(key)
+        assert drift == 0.0 and runs[0].params.ced == got["to"]
+        assert runs[0].stage in (POLISH_STAGE, STAGE)
+    # --dem-errors after a polish: the slope at the new CED from the same runs
+    from sandcal.calibrate.dem_slopes import run_slopes
+
+    n = len(st.runner.records)
+    rows = run_slopes(st)
+    n_points = len([k for k in st.active if k[0] == 2.0 and k[1] > 0])
+    assert len(st.runner.records) == n  # no new run
+    assert 0 < len(rows[2.0]) <= n_points  # (a stencil across a stall is left out)
+
+
+def test_polish_never_makes_the_fit_worse():
+    st, _ = _verified_standin()
+    before = dict(st.theta.ced)
+    moves = polish(st)
+    for m, v in moves.items():
+        assert v["kept"] == (v["chi2_after"] < v["chi2_before"])
+        assert st.theta.ced[m] == (v["to"] if v["kept"] else before[m])
+    for m in set(before) - set(moves):  # not moved: the runs fit best at the answer
+        assert st.theta.ced[m] == before[m]
+
+
+def test_polish_needs_a_verified_answer():
+    st, _ = search(make_targets(StandIn(), seed=0), StandIn(), settings=Settings())
+    n = len(st.runner.records)
+    assert polish(st) == {} and len(st.runner.records) == n
+
+
+def test_dry_run_counts_the_polish_runs(tmp_path):
+    from sandcal.calibrate.dryrun import plan
+    from sandcal.calibrate.runner import RunCache
+    from sandcal.calibrate.targets import select_targets
+
+    targets, cache = make_targets(StandIn(), seed=0), RunCache(tmp_path / "runs")
+    s = Settings(dem_polish=True, calibrate_bulk=True, bulk_density={2.0: 1300.0})
+    base = plan(
+        targets, StandIn(), cache=cache, settings=Settings(**{**s.__dict__, "dem_polish": False})
+    )
+    rows = plan(targets, StandIn(), cache=cache, settings=s)
+    problem = select_targets(targets, None, None, None, min_se=s.min_target_se)
+    moist = [t for t in problem.targets if t.mass > 0 and t.moisture > 0]
+    # three a moist point, the calibrated bulk density too (the bed held at the answer's)
+    assert len(rows) - len(base) == 3 * len(moist)
+    assert {r["phase"] for r in rows[len(base) :]} == {"dem slopes", "dem polish"}
+
+
+def test_calibration_reports_the_polish():
+    from sandcal.calibrate.summary import summary
+
+    s = Settings(verify_rounds=1, dem_polish=True)
+    ds = calibrate(make_targets(StandIn(), seed=0), StandIn(), settings=s)
+    assert json.loads(ds.attrs["settings"])["dem_polish"] is True
+    moves = json.loads(ds.attrs.get("dem_polish", "{}"))
+    for k, v in moves.items():
+        ced = float(ds["ced"].sel(moisture=float(k)))
+        assert ced == pytest.approx(v["to"] if v["kept"] else v["from"], rel=1e-9)
+    if moves:
+        assert any(x.startswith("DEM polish") for x in summary(ds).splitlines())
+
+
+@pytest.mark.slow
+def test_cli_dem_polish(standin_cli, capsys):
+    from sandcal.cli import main
+
+    processed, argv = standin_cli
+    assert main([*argv, "--dem-polish", "--verify-rounds", "0"]) == 2  # no verified answer
+    err = capsys.readouterr().err
+    assert "--dem-polish needs a verified answer" in err and "Traceback" not in err
+    assert main([*argv, "--dem-polish", "--verify-rounds", "1", "--error-draws", "0"]) == 0
+    import xarray as xr
+
+    with xr.open_dataset(processed / "calibration.nc") as ds:
+        assert json.loads(ds.attrs["settings"])["dem_polish"] is True
+        assert STAGE in set(ds["sim_stage"].values)
+    out = capsys.readouterr().out
+    assert ("DEM polish" in out) == ("dem_polish" in ds.attrs)

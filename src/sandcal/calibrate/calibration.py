@@ -120,6 +120,10 @@ def search(
         )
     st.refresh()
     verify(st, runner)
+    if settings.dem_polish:
+        from .dem_slopes import polish
+
+        polish(st)
     if settings.dem_errors:
         from .dem_slopes import run_slopes
 

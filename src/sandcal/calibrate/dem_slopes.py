@@ -47,6 +47,8 @@ import logging
 import math
 from dataclasses import replace
 
+import numpy as np
+
 from .settings import is_stalled
 
 log = logging.getLogger(__name__)
@@ -54,14 +56,33 @@ log = logging.getLogger(__name__)
 CED_STEP_MIN = 5000.0  # the least CED step h [J/m^3]
 CED_STEP_REL = 0.5  # h relative to the answer's CED
 STAGE = "dem slopes"
+POLISH_STAGE = "dem polish"
+POLISH_MIN_MOVE = 0.1  # a polish smaller than this fraction of the CED step is not run
 
 
-def stencil(x0: float, h: float, lo: float = 0.0) -> list[tuple[float, float]]:
+def stencil(x0: float, h: float, lo: float = 0.0, at: float | None = None):
     """``(x, weight)`` of the derivative at *x0* from values at *x*: central
-    (``x0 -+ h``) where ``x0 - h >= lo``, else forward three-point."""
+    (``x0 -+ h``) where ``x0 - h >= lo``, else forward three-point. With *at*
+    (a polished answer, :func:`polish`), the derivative at *at* of the
+    parabola through the three CEDs ``x0 - h, x0, x0 + h`` (or the forward
+    ones), which needs no run beyond those the polish made."""
+    nodes = [x0 - h, x0, x0 + h] if x0 - h >= lo else [x0, x0 + h, x0 + 2 * h]
+    if at is not None and at != x0:
+        return list(zip(nodes, derivative_weights(nodes, at), strict=True))
     if x0 - h >= lo:
         return [(x0 - h, -0.5 / h), (x0 + h, 0.5 / h)]
     return [(x0, -1.5 / h), (x0 + h, 2.0 / h), (x0 + 2 * h, -0.5 / h)]
+
+
+def derivative_weights(xs, x: float) -> list[float]:
+    """Weights ``w_k`` with ``sum w_k f(xs_k)`` the derivative at *x* of the
+    parabola through the three points ``(xs_k, f(xs_k))`` (Lagrange)."""
+    x0, x1, x2 = xs
+    return [
+        ((x - x1) + (x - x2)) / ((x0 - x1) * (x0 - x2)),
+        ((x - x0) + (x - x2)) / ((x1 - x0) * (x1 - x2)),
+        ((x - x0) + (x - x1)) / ((x2 - x0) * (x2 - x1)),
+    ]
 
 
 def slope(values: list[tuple[float, float]]) -> tuple[float, float] | None:
@@ -82,25 +103,173 @@ def ced_error(rows, sigma: float) -> float:
     return 1.0 / math.sqrt(F) if F > 0 else math.inf
 
 
-def _plan(st):
-    """Per moist point with sand whose bulk density is not calibrated: its key
-    and the stencil ``[(params, weight), ...]`` of its CED slope."""
+def interpolate(xs, ys, x: float) -> float:
+    """The DEM's rpm at CED *x* from its runs ``ys`` at the CEDs ``xs`` of one
+    point's stencil and answer (three, sorted): the quadratic through them,
+    at least 0; piecewise linear where one of them stalled (a jump, which a
+    parabola would swing across)."""
+    if any(is_stalled(y) for y in ys):
+        return float(max(0.0, np.interp(x, xs, ys)))
+    (x0, x1, x2), (y0, y1, y2) = xs, ys
+    val = (
+        y0 * (x - x1) * (x - x2) / ((x0 - x1) * (x0 - x2))
+        + y1 * (x - x0) * (x - x2) / ((x1 - x0) * (x1 - x2))
+        + y2 * (x - x0) * (x - x1) / ((x2 - x0) * (x2 - x1))
+    )
+    return float(max(0.0, val))
+
+
+def profile_minimum(points, n_grid: int = 401) -> tuple[float, float]:
+    """The CED where the DEM's interpolated rpm (:func:`interpolate`) fits one
+    moisture's targets best, within the span of its runs: *points* ``[(xs,
+    ys, target rpm, s2)]`` with the same ``xs`` (the stencil and the answer);
+    returns ``(ced, chi-square there)``, the chi-square with the points'
+    variances *s2*."""
+    xs = points[0][0]
+    grid = [xs[0] + (xs[-1] - xs[0]) * i / (n_grid - 1) for i in range(n_grid)]
+
+    def chi2(x):
+        return sum((interpolate(xp, yp, x) - y) ** 2 / s2 for xp, yp, y, s2 in points)
+
+    best = min(grid, key=chi2)
+    return best, chi2(best)
+
+
+def _plan(st, every: bool = False):
+    """Per moist point with sand whose bulk density is not calibrated (*every*:
+    and those whose is, the bed held at the answer's): its key and the stencil
+    ``[(params, weight), ...]`` of its CED slope. Where :func:`polish` moved
+    the CED, the stencil is the one it ran, about the CED it moved from, and
+    the weights are the derivative at the new one."""
     sets, plan = st.settings, []
     for m in sorted(x for x in st.problem.moistures if x > 0 and x in st.wet_open):
         th = st.verified_at.get(m, st.theta)
-        if m in th.bulk:
+        if m in th.bulk and not every:
             log.info("DEM slopes: not at %g %%, whose bulk density is calibrated", m)
             continue
         ced = th.ced.get(m, 0.0)
-        h = max(CED_STEP_MIN, CED_STEP_REL * ced)
+        centre = st.dem_polish.get(m, {}).get("from", ced)
+        h = max(CED_STEP_MIN, CED_STEP_REL * centre)
         inputs = (sets.seed, *sets.run_inputs(m))
         for key in sorted(k for k in st.active if k[0] == m and k[1] > 0):
             runs = [
                 (replace(th, ced={**th.ced, m: x}).params(*key, *inputs), w)
-                for x, w in stencil(ced, h)
+                for x, w in stencil(centre, h, at=ced)
             ]
             plan.append((key, runs))
     return plan
+
+
+def profile_points(st, m: float, plan) -> list:
+    """``[(key, xs, ys, target rpm, s2)]`` of moisture *m*'s points in *plan*
+    (:func:`_plan`): the CEDs of each point's stencil runs and its answer's,
+    sorted, their rpm, its target and its variance in the profile (its
+    target's error and one bed's DEM noise); a point with a missing or
+    failed run is left out."""
+    sets = st.settings
+    th = st.verified_at.get(m, st.theta)
+    inputs = (sets.seed, *sets.run_inputs(m))
+    targets = {(t.moisture, t.mass, t.point): t for t in st.problem.targets}
+    pts = []
+    for key, runs in plan:
+        if key[0] != m:
+            continue
+        answer = th.params(*key, *inputs)  # its CED as run (rounded, as the stencil's)
+        recs = {p.ced: st.record_at(p) for p, _ in runs}
+        recs.setdefault(answer.ced, st.record_at(answer))
+        if any(r is None or not r.ok for r in recs.values()):
+            continue
+        xs, t = sorted(recs), targets[key]
+        pts.append((key, xs, [recs[x].result.rpm for x in xs], t.rpm, t.se**2 + st.sigma**2))
+    return pts
+
+
+def polish(st) -> dict:
+    """Move each moist CED to where the DEM's own runs fit best, the drive and
+    the bed held at the answer (``Settings.dem_polish``).
+
+    The surrogate, with one CED coefficient for every mass, can be blind to a
+    CED whose effect changes sign with the mass (``benchmarks/dem_slopes.md``).
+    So each moist point is run at the CEDs of its slope stencil (the runs
+    ``--dem-errors`` makes); the parabola through its three runs
+    (:func:`interpolate`: the stencil's and the answer's) predicts its rpm
+    between them, and the CED that fits the moisture's targets best within
+    that span (:func:`profile_minimum`, each point's variance its target's
+    error and one bed's DEM noise) is run at every point. The move is kept
+    only where those runs fit better than the answer's (the chi-square of
+    each set of runs, each point's variance the target's and the DEM noise of
+    the beds it pooled), so a polish never makes the fit worse. Returns and
+    stores (``State.dem_polish``) ``{moisture: {"from", "to", "chi2_before",
+    "chi2_after", "kept"}}``; a move smaller than ``POLISH_MIN_MOVE`` of the
+    stencil's step is not run. Only after a verification (``State.theta_fixed``:
+    without one the reported answer is the surrogate's solve, which would
+    undo the move)."""
+    if not st.theta_fixed:
+        log.warning("DEM polish: not run; it needs a verified answer (--verify-rounds 1 or more)")
+        return {}
+    plan, sets = _plan(st, every=True), st.settings
+    reqs = [(p, set(), STAGE) for _, runs in plan for p, _ in runs]
+    # the answer's own run, where no verification round made it
+    for key, _ in plan:
+        th = st.verified_at.get(key[0], st.theta)
+        answer = th.params(*key, sets.seed, *sets.run_inputs(key[0]))
+        if st.record_at(answer) is None:
+            reqs.append((answer, {key}, POLISH_STAGE))
+    if not reqs:
+        return {}
+    _run(st, reqs, "DEM polish")
+    targets = {(t.moisture, t.mass, t.point): t for t in st.problem.targets}
+    _, _, sig = st.weights()
+    for m in sorted({key[0] for key, _ in plan}):
+        th = st.verified_at.get(m, st.theta)
+        c0 = th.ced.get(m, 0.0)
+        inputs = (sets.seed, *sets.run_inputs(m))
+        pts = profile_points(st, m, plan)
+        if not pts:
+            continue
+        best, _ = profile_minimum([p[1:] for p in pts])
+        best = round(best, -1)  # a CED to 10 J/m^3
+        h = max(CED_STEP_MIN, CED_STEP_REL * c0)
+        if abs(best - c0) <= POLISH_MIN_MOVE * h:
+            log.info("DEM polish: %g %% stays at CED %.0f J/m^3 (the runs fit best there)", m, c0)
+            continue
+        new = replace(th, ced={**th.ced, m: best})
+        moved = [(key, new.params(*key, *inputs)) for key, *_ in pts]
+        st.run([(p, {key}, POLISH_STAGE) for key, p in moved], desc="DEM polish")
+        before = after = 0.0
+        for key, p in moved:
+            rec, runs = st.record_at(p), st.seed_runs(key)[0]
+            if rec is None or not rec.ok or not runs:
+                break
+            y = targets[key].rpm
+            before += (sum(r.result.rpm for r in runs) / len(runs) - y) ** 2 / sig[key] ** 2
+            after += (rec.result.rpm - y) ** 2 / (targets[key].se ** 2 + st.sigma**2)
+        else:
+            kept = after < before
+            st.dem_polish[m] = {
+                "from": c0, "to": best, "chi2_before": before, "chi2_after": after, "kept": kept
+            }  # fmt: skip
+            log.info("DEM polish: %g %% CED %.0f -> %.0f J/m^3, chi-square of its runs %.1f -> "
+                     "%.1f: %s", m, c0, best, before, after,
+                     "kept" if kept else "not kept")  # fmt: skip
+            if kept:
+                st.theta = replace(st.theta, ced={**st.theta.ced, m: best})
+                if m in st.verified_at:
+                    st.verified_at[m] = new
+            continue
+        log.warning("DEM polish: a run at %g %% failed or was not made (--max-runs); the CED "
+                    "stays at %.0f J/m^3", m, c0)  # fmt: skip
+    return st.dem_polish
+
+
+def _run(st, reqs, what: str) -> None:
+    """Run the stencils' requests *reqs* (cached), warning where the run
+    budget leaves no room for them."""
+    if not st.runner.can_run([r[0] for r in reqs]):
+        log.warning("%s: the run budget (--max-runs) leaves no room for its %d runs",
+                    what, len(reqs))  # fmt: skip
+    log.info("%s: %d runs on the answer's beds, the CED moved", what, len(reqs))
+    st.run(reqs, desc="DEM slopes")
 
 
 def run_slopes(st) -> dict:
@@ -113,11 +282,7 @@ def run_slopes(st) -> dict:
     reqs = [(p, set(), STAGE) for _, runs in plan for p, _ in runs]
     if not reqs:
         return {}
-    if not st.runner.can_run([r[0] for r in reqs]):
-        log.warning("DEM slopes: the run budget (--max-runs) leaves no room for their %d runs",
-                    len(reqs))  # fmt: skip
-    log.info("DEM slopes: %d runs on the answer's beds, the CED moved", len(reqs))
-    st.run(reqs, desc="DEM slopes")
+    _run(st, reqs, "DEM slopes")
     _, _, sig = st.weights()
     out = {}
     for key, runs in plan:

@@ -30,7 +30,8 @@ def plan(
     ``settings.verify_seeds`` > 1 the further beds of the points whose
     *measured* rpm lies in the contact band ``settings.seed_band`` (the
     calibration decides by its surrogate, which aims at the measured values);
-    with ``settings.dem_errors`` the DEM slopes' runs are added.
+    with ``settings.dem_errors`` and ``settings.dem_polish`` the DEM
+    slopes' and the polish's runs are added.
     """
     settings = settings or Settings()
     if not isinstance(cache, RunCache):
@@ -238,15 +239,20 @@ def _verification_rows(problem, theta, sim, settings: Settings) -> list[dict]:
 
 def _slope_rows(problem, theta, sim, settings: Settings) -> list[dict]:
     """Estimated rows of the DEM slopes (``Settings.dem_errors``): two runs
-    per moist point with sand whose bulk density is not calibrated
-    (:mod:`.dem_slopes`)."""
-    if not settings.dem_errors:
-        return []
+    per moist point with sand whose bulk density is not calibrated; with
+    ``Settings.dem_polish``, two per moist point with sand, and one more at
+    the polished CED (:mod:`.dem_slopes`)."""
     rows = []
     for t in problem.targets:
-        if t.mass > 0 and t.moisture > 0 and not settings.bulk_calibrated(t.moisture):
-            key = (t.moisture, t.mass, t.point)
+        if t.mass <= 0 or t.moisture <= 0:
+            continue
+        key = (t.moisture, t.mass, t.point)
+        if settings.dem_polish or (
+            settings.dem_errors and not settings.bulk_calibrated(t.moisture)
+        ):
             rows += [_row("dem slopes", key, settings.seed, theta, sim, settings) for _ in "+-"]
+        if settings.dem_polish:
+            rows.append(_row("dem polish", key, settings.seed, theta, sim, settings))
     return rows
 
 

@@ -289,6 +289,8 @@ def assemble(st: State, wall_s: float, study=None):
             {f"{n} {m:g}": {"dem": v, "surrogate": surrogate_se[n, m]}
              for (n, m), v in sorted(dem_se.items())}
         )  # fmt: skip
+    if st.dem_polish:  # Settings.dem_polish: each moisture's move, kept or not
+        ds.attrs["dem_polish"] = json.dumps({f"{m:g}": v for m, v in st.dem_polish.items()})
     return ds
 
 

@@ -347,6 +347,7 @@ class State:
     verify_combine_drift: float = 0.0
     verify_stage_sets: dict = field(default_factory=dict)  # moisture -> its run set, chi2
     dem_slopes: dict = field(default_factory=dict)  # Settings.dem_errors: dem_slopes.run_slopes
+    dem_polish: dict = field(default_factory=dict)  # Settings.dem_polish: dem_slopes.polish
 
     def records(self):
         """All runs in a canonical order (by cache key), so the surrogate and the

@@ -213,6 +213,14 @@ class Settings:
         answer's bed with the CED moved to either side (36 runs for the
         study's two moist stages), and that error replaces the surrogate's
         (linear or bootstrap). False (the default): the surrogate's.
+    dem_polish : bool
+        After the verification, move each moist CED to where the DEM's own
+        runs fit best, the drive and the bed held at the answer
+        (:func:`~sandcal.calibrate.dem_slopes.polish`): each moist point is
+        run at the slope stencil's two CEDs, and at the CED their parabolas
+        put the best fit, kept only if those runs fit better (3 runs a moist
+        point, 54 for the study's). With ``dem_errors`` the error is the
+        slope there, from the same runs. False (the default): no polish.
     surrogate : str
         The surrogate that steers the search (``surrogate.SURROGATES``):
         ``"global"`` (the default: one anchor line per moisture and mass) or
@@ -254,6 +262,7 @@ class Settings:
     sand_contact: dict = field(default_factory=dict)
     error_draws: int = 0
     dem_errors: bool = False
+    dem_polish: bool = False
     surrogate: str = "global"
 
     def bulk_calibrated(self, moisture: float) -> bool:

@@ -170,6 +170,17 @@ def summary(ds: xr.Dataset) -> str:
                 for k, v in slopes.items()
             )
         )
+    moves = json.loads(a.get("dem_polish", "{}"))
+    if moves:
+        lines.append(
+            "DEM polish (--dem-polish; the drive and the bed held): "
+            + ", ".join(
+                f"CED {k} % {v['from']:.0f} -> {v['to']:.0f} J/m^3, chi-square of its runs "
+                f"{v['chi2_before']:.1f} -> {v['chi2_after']:.1f} "
+                + ("(kept)" if v["kept"] else "(not kept: the answer's runs fit better)")
+                for k, v in moves.items()
+            )
+        )
     lines += contact_notes(ds)
     best = json.loads(a.get("best_mapping", "{}"))
     if best:

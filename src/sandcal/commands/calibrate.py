@@ -147,6 +147,15 @@ def add_arguments(p):
         "study's points)",
     )
     p.add_argument(
+        "--dem-polish",
+        action="store_true",
+        help="after the verification, move each moist CED to where the DEM's own runs fit "
+        "best, the drive and the bed held at the answer: each moist point is run at two CEDs "
+        "either side and at the CED their parabolas fit best; the move is kept only if those "
+        "runs fit better (54 runs more for the study's points; --dem-errors then takes the "
+        "slope from the same runs)",
+    )
+    p.add_argument(
         "--verify-seeds",
         type=int,
         default=2,
@@ -223,6 +232,12 @@ def run(args) -> int:
             "makes the CED's error too small (docs/calibration.md, 'Uncertainties')",
             value="--dem-errors",
         )
+    if args.dem_polish and args.verify_rounds < 1:
+        raise InputError(
+            "--dem-polish needs a verified answer (--verify-rounds 1 or more): it moves the CED "
+            "from the answer's own runs",
+            value=f"--verify-rounds {args.verify_rounds}",
+        )
     if args.error_draws < 0 or args.error_draws == 1:
         raise InputError("--error-draws must be 0 or at least 2", value=args.error_draws)
     if not 0 <= args.precision <= 1:
@@ -251,6 +266,7 @@ def run(args) -> int:
         sand_contact=args.sand_contact,
         error_draws=args.error_draws,
         dem_errors=args.dem_errors,
+        dem_polish=args.dem_polish,
         surrogate=args.surrogate,
     )
     if args.dry_run:
