@@ -59,6 +59,14 @@ def main(argv=None) -> int:
         action="store_true",
         help="then move each CED to where the DEM's stencil runs fit best and run its points there",
     )
+    ap.add_argument(
+        "--polish-again",
+        type=float,
+        nargs="*",
+        default=[],
+        metavar="MOISTURE",
+        help="with --polish: polish these moistures a second time, about the first polish's CED",
+    )
     args = ap.parse_args(argv)
     from sandcal.calibrate.dem_slopes import run_slopes, slope_errors
     from sandcal.calibrate.uncertainty import honest_errors, parameter_errors
@@ -87,7 +95,7 @@ def main(argv=None) -> int:
             print(f"    slope {1e4 * g:7.1f} rpm per 10,000 J/m^3 (noise {noise:.1f}), "
                   f"point sd {s2**0.5:.1f} rpm")  # fmt: skip
     if args.polish:
-        polish(st, args.moistures)
+        polish(st, args.moistures, args.polish_again)
     return 0
 
 
@@ -96,20 +104,36 @@ def _pooled_rpm(st, key):
     return sum(r.result.rpm for r in runs) / len(runs) if runs else math.nan
 
 
-def polish(st, moistures):
+def polish(st, moistures, again=()):
     """``sandcal.calibrate.dem_slopes.polish`` at the held bed (``--dem-polish``):
     each moisture's CED moved to where its points' stencil runs, interpolated,
     fit best, its points run there (cached); printed: the fit before and
-    after, per point and over all points."""
+    after, per point of its profile, and over all points the table as
+    ``calibrate`` would write it (each point's runs at the answer)."""
     from sandcal.calibrate import dem_slopes as ds
 
     targets = {(t.moisture, t.mass, t.point): t for t in st.problem.targets}
     model = {k: _pooled_rpm(st, k) for k in targets if k in st.active}
     _overall(model, targets, "the answer")
-    plan = ds._plan(st, every=True)
-    st.run([(p, set(), ds.STAGE) for _, runs in plan for p, _ in runs], desc="DEM slopes")
-    profiles = {m: ds.profile_points(st, m, plan) for m in moistures}
-    moves = ds.polish(st)
+    profiles = {}
+    moves = ds.polish(st, profiles)
+    _print_moves(st, moistures, moves, profiles, model)
+    if again:  # a second polish about the first's CED, at *again* only
+        first, opened = dict(st.dem_polish), set(st.wet_open)
+        st.dem_polish, st.wet_open = {}, opened & set(again)
+        second, model = {}, {k: _pooled_rpm(st, k) for k in targets if k in st.active}
+        moves = ds.polish(st, second)
+        print("\nsecond polish:")
+        _print_moves(st, sorted(st.wet_open), moves, second, model)
+        st.dem_polish, st.wet_open = {**first, **moves}, opened
+    # the table at the polished answer, as calibrate would write it
+    model = {k: _pooled_rpm(st, k) for k in targets if k in st.active}
+    _overall(model, targets, "polished")
+
+
+def _print_moves(st, moistures, moves, profiles, model):
+    from sandcal.calibrate import dem_slopes as ds
+
     for m in moistures:
         v = moves.get(m)
         if v is None:
@@ -129,14 +153,11 @@ def polish(st, moistures):
                     "new": rec.result.rpm}  # fmt: skip
             for k, x in vals.items():
                 sums[k] += (x - y) ** 2
-            if v["kept"]:
-                model[key] = rec.result.rpm
             print(f"    {key[1]:4g} {key[2]:6g} {y:8.1f} {vals['answer']:8.1f} "
                   f"{vals['interp']:8.1f} {vals['new']:8.1f}")  # fmt: skip
         rms = [math.sqrt(x / len(profiles[m])) for x in sums.values()]
         print(f"    RMS over its {len(profiles[m])} points: answer {rms[0]:.1f}, "
               f"interpolated {rms[1]:.1f}, run {rms[2]:.1f} rpm")  # fmt: skip
-    _overall(model, targets, "polished")
 
 
 def _overall(model, targets, what):

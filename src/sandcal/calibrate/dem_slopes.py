@@ -184,7 +184,7 @@ def profile_points(st, m: float, plan) -> list:
     return pts
 
 
-def polish(st) -> dict:
+def polish(st, profiles: dict | None = None) -> dict:
     """Move each moist CED to where the DEM's own runs fit best, the drive and
     the bed held at the answer (``Settings.dem_polish``).
 
@@ -203,7 +203,8 @@ def polish(st) -> dict:
     "chi2_after", "kept"}}``; a move smaller than ``POLISH_MIN_MOVE`` of the
     stencil's step is not run. Only after a verification (``State.theta_fixed``:
     without one the reported answer is the surrogate's solve, which would
-    undo the move)."""
+    undo the move). *profiles*, a dict, receives each moisture's
+    :func:`profile_points` (for a benchmark's table)."""
     if not st.theta_fixed:
         log.warning("DEM polish: not run; it needs a verified answer (--verify-rounds 1 or more)")
         return {}
@@ -225,6 +226,8 @@ def polish(st) -> dict:
         c0 = th.ced.get(m, 0.0)
         inputs = (sets.seed, *sets.run_inputs(m))
         pts = profile_points(st, m, plan)
+        if profiles is not None:
+            profiles[m] = pts
         if not pts:
             continue
         best, _ = profile_minimum([p[1:] for p in pts])
@@ -234,7 +237,8 @@ def polish(st) -> dict:
             log.info("DEM polish: %g %% stays at CED %.0f J/m^3 (the runs fit best there)", m, c0)
             continue
         new = replace(th, ced={**th.ced, m: best})
-        moved = [(key, new.params(*key, *inputs)) for key, *_ in pts]
+        # every point of the moisture, so that its table is the model at the new CED
+        moved = [(key, new.params(*key, *inputs)) for key, _ in plan if key[0] == m]
         st.run([(p, {key}, POLISH_STAGE) for key, p in moved], desc="DEM polish")
         before = after = 0.0
         for key, p in moved:
