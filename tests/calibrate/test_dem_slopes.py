@@ -13,6 +13,7 @@ from sandcal.calibrate.calibration import search
 from sandcal.calibrate.dem_slopes import (
     CED_STEP_MIN,
     CED_STEP_REL,
+    POLISH_ROUNDS,
     POLISH_STAGE,
     STAGE,
     ced_error,
@@ -300,8 +301,9 @@ def test_dry_run_counts_the_polish_runs(tmp_path):
     rows = plan(targets, StandIn(), cache=cache, settings=s)
     problem = select_targets(targets, None, None, None, min_se=s.min_target_se)
     moist = [t for t in problem.targets if t.mass > 0 and t.moisture > 0]
-    # three a moist point, the calibrated bulk density too (the bed held at the answer's)
-    assert len(rows) - len(base) == 3 * len(moist)
+    # three a moist point and round, the calibrated bulk density too (the bed
+    # held at the answer's); the further rounds are the most it runs
+    assert len(rows) - len(base) == 3 * POLISH_ROUNDS * len(moist)
     assert {r["phase"] for r in rows[len(base) :]} == {"dem slopes", "dem polish"}
 
 
@@ -335,3 +337,22 @@ def test_cli_dem_polish(standin_cli, capsys):
         assert STAGE in set(ds["sim_stage"].values)
     out = capsys.readouterr().out
     assert ("DEM polish" in out) == ("dem_polish" in ds.attrs)
+
+
+def test_a_move_to_its_spans_edge_gets_a_further_round():
+    st, replace = _verified_standin()
+    truth = st.theta.ced[2.0]
+    wrong = 3.0 * truth  # two stencil steps (half the CED each) above it
+    st.theta = replace(st.theta, ced={**st.theta.ced, 2.0: wrong})
+    st.verified_at = {m: replace(t, ced={**t.ced, 2.0: wrong}) for m, t in st.verified_at.items()}
+    one = polish(st, rounds=1)[2.0]
+    h = max(CED_STEP_MIN, CED_STEP_REL * wrong)
+    assert one["kept"] and abs(one["to"] - (wrong - h)) <= 10.0  # stopped at the span's edge
+    st.theta = replace(st.theta, ced={**st.theta.ced, 2.0: wrong})
+    st.verified_at = {m: replace(t, ced={**t.ced, 2.0: wrong}) for m, t in st.verified_at.items()}
+    two = polish(st, rounds=2)[2.0]
+    assert two["rounds"] == 2 and two["from"] == pytest.approx(wrong)
+    assert abs(two["to"] - truth) < abs(one["to"] - truth)  # the second round went further
+    assert two["chi2_after"] < one["chi2_after"] < two["chi2_before"]
+    assert two["centre"] == pytest.approx(one["to"])  # the slopes' runs: the last stencil's
+    assert st.theta.ced[2.0] == two["to"]

@@ -58,6 +58,7 @@ CED_STEP_REL = 0.5  # h relative to the answer's CED
 STAGE = "dem slopes"
 POLISH_STAGE = "dem polish"
 POLISH_MIN_MOVE = 0.1  # a polish smaller than this fraction of the CED step is not run
+POLISH_ROUNDS = 2  # at most; a further round only where the last move reached its span's edge
 
 
 def stencil(x0: float, h: float, lo: float = 0.0, at: float | None = None):
@@ -148,7 +149,7 @@ def _plan(st, every: bool = False):
             log.info("DEM slopes: not at %g %%, whose bulk density is calibrated", m)
             continue
         ced = th.ced.get(m, 0.0)
-        centre = st.dem_polish.get(m, {}).get("from", ced)
+        centre = st.dem_polish.get(m, {}).get("centre", ced)
         h = max(CED_STEP_MIN, CED_STEP_REL * centre)
         inputs = (sets.seed, *sets.run_inputs(m))
         for key in sorted(k for k in st.active if k[0] == m and k[1] > 0):
@@ -184,7 +185,41 @@ def profile_points(st, m: float, plan) -> list:
     return pts
 
 
-def polish(st, profiles: dict | None = None) -> dict:
+def polish(st, profiles: dict | None = None, rounds: int = POLISH_ROUNDS) -> dict:
+    """Up to *rounds* rounds of :func:`polish_round`, a further one only at
+    the moistures whose last move was kept and reached its stencil's span
+    (one round moves a CED at most one step; ``benchmarks/dem_slopes.md``:
+    at step 20's 4 % answer a second round took the 36 points from 14.1 /
+    46.3 to 12.0 / 28.1 rpm). Returns and stores (``State.dem_polish``) per
+    moisture the first round's ``from`` and ``chi2_before``, the last kept
+    round's ``to`` and ``chi2_after``, ``kept`` (any round kept),
+    ``rounds`` (how many ran) and ``centre``, the last stencil's centre
+    (where ``--dem-errors`` takes its slope's runs)."""
+    done, only = {}, None
+    for _ in range(max(1, rounds)):
+        st.dem_polish = {}  # each round's stencil about the current CED
+        moves = polish_round(st, profiles, only)
+        for m, v in moves.items():
+            prev = done.get(m)
+            if prev is None:
+                done[m] = {**v, "rounds": 1}
+            elif v["kept"]:
+                done[m] = {**v, "from": prev["from"], "chi2_before": prev["chi2_before"],
+                           "rounds": prev["rounds"] + 1}  # fmt: skip
+            else:
+                done[m] = {**prev, "centre": v["centre"], "rounds": prev["rounds"] + 1}
+        only = {
+            m
+            for m, v in moves.items()
+            if v["kept"] and abs(v["to"] - v["centre"]) >= v["step"] - 10.0
+        }
+        if not only:
+            break
+    st.dem_polish = done
+    return done
+
+
+def polish_round(st, profiles: dict | None = None, only=None) -> dict:
     """Move each moist CED to where the DEM's own runs fit best, the drive and
     the bed held at the answer (``Settings.dem_polish``).
 
@@ -209,6 +244,8 @@ def polish(st, profiles: dict | None = None) -> dict:
         log.warning("DEM polish: not run; it needs a verified answer (--verify-rounds 1 or more)")
         return {}
     plan, sets = _plan(st, every=True), st.settings
+    if only is not None:  # a further round: those moistures only
+        plan = [(key, runs) for key, runs in plan if key[0] in only]
     reqs = [(p, set(), STAGE) for _, runs in plan for p, _ in runs]
     # the answer's own run, where no verification round made it
     for key, _ in plan:
@@ -251,7 +288,8 @@ def polish(st, profiles: dict | None = None) -> dict:
         else:
             kept = after < before
             st.dem_polish[m] = {
-                "from": c0, "to": best, "chi2_before": before, "chi2_after": after, "kept": kept
+                "from": c0, "to": best, "chi2_before": before, "chi2_after": after, "kept": kept,
+                "centre": c0, "step": h,
             }  # fmt: skip
             log.info("DEM polish: %g %% CED %.0f -> %.0f J/m^3, chi-square of its runs %.1f -> "
                      "%.1f: %s", m, c0, best, before, after,

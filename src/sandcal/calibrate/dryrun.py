@@ -3,10 +3,13 @@ and the table ``sandcal calibrate --dry-run`` prints."""
 
 from __future__ import annotations
 
+from .dem_slopes import POLISH_ROUNDS
 from .runner import RunCache, make_params, run_key
 from .search import Theta, plan_phases, solve
 from .settings import Settings
 from .targets import select_targets
+
+POLISH_PHASES = ("dem slopes", "dem slopes", "dem polish")  # one further polish round a point
 
 
 def plan(
@@ -240,19 +243,20 @@ def _verification_rows(problem, theta, sim, settings: Settings) -> list[dict]:
 def _slope_rows(problem, theta, sim, settings: Settings) -> list[dict]:
     """Estimated rows of the DEM slopes (``Settings.dem_errors``): two runs
     per moist point with sand whose bulk density is not calibrated; with
-    ``Settings.dem_polish``, two per moist point with sand, and one more at
-    the polished CED (:mod:`.dem_slopes`)."""
+    ``Settings.dem_polish``, two per moist point with sand and one more at
+    the polished CED, for each of the polish's rounds at most
+    (:mod:`.dem_slopes`)."""
     rows = []
     for t in problem.targets:
         if t.mass <= 0 or t.moisture <= 0:
             continue
         key = (t.moisture, t.mass, t.point)
-        if settings.dem_polish or (
-            settings.dem_errors and not settings.bulk_calibrated(t.moisture)
-        ):
+        if settings.dem_errors and not settings.bulk_calibrated(t.moisture) or settings.dem_polish:
             rows += [_row("dem slopes", key, settings.seed, theta, sim, settings) for _ in "+-"]
-        if settings.dem_polish:
+        if settings.dem_polish:  # and, at most, a further round (dem_slopes.POLISH_ROUNDS)
             rows.append(_row("dem polish", key, settings.seed, theta, sim, settings))
+            for _ in range(POLISH_ROUNDS - 1):
+                rows += [_row(ph, key, settings.seed, theta, sim, settings) for ph in POLISH_PHASES]
     return rows
 
 

@@ -219,8 +219,10 @@ class Settings:
         (:func:`~sandcal.calibrate.dem_slopes.polish`): each moist point is
         run at the slope stencil's two CEDs, and at the CED their parabolas
         put the best fit, kept only if those runs fit better (3 runs a moist
-        point, 54 for the study's). With ``dem_errors`` the error is the
-        slope there, from the same runs. False (the default): no polish.
+        point, 54 for the study's; a second round, as many again at most,
+        where a kept move reached its stencil's span). With ``dem_errors``
+        the error is the slope there, from the same runs. False (the
+        default): no polish.
     surrogate : str
         The surrogate that steers the search (``surrogate.SURROGATES``):
         ``"global"`` (the default: one anchor line per moisture and mass) or

@@ -152,8 +152,8 @@ def add_arguments(p):
         help="after the verification, move each moist CED to where the DEM's own runs fit "
         "best, the drive and the bed held at the answer: each moist point is run at two CEDs "
         "either side and at the CED their parabolas fit best; the move is kept only if those "
-        "runs fit better (54 runs more for the study's points; --dem-errors then takes the "
-        "slope from the same runs)",
+        "runs fit better (54 runs more for the study's points, and a second round where a move "
+        "reached its span's edge; --dem-errors then takes the slope from the same runs)",
     )
     p.add_argument(
         "--verify-seeds",
