@@ -9,7 +9,7 @@ from .search import Theta, plan_phases, solve
 from .settings import Settings
 from .targets import select_targets
 
-POLISH_PHASES = ("dem slopes", "dem slopes", "dem polish")  # one further polish round a point
+POLISH_PHASES = ("dem slopes", "dem slopes", "dem polish")  # one polish round of a point
 
 
 def plan(
@@ -251,12 +251,13 @@ def _slope_rows(problem, theta, sim, settings: Settings) -> list[dict]:
         if t.mass <= 0 or t.moisture <= 0:
             continue
         key = (t.moisture, t.mass, t.point)
-        if settings.dem_errors and not settings.bulk_calibrated(t.moisture) or settings.dem_polish:
-            rows += [_row("dem slopes", key, settings.seed, theta, sim, settings) for _ in "+-"]
-        if settings.dem_polish:  # and, at most, a further round (dem_slopes.POLISH_ROUNDS)
-            rows.append(_row("dem polish", key, settings.seed, theta, sim, settings))
-            for _ in range(POLISH_ROUNDS - 1):
-                rows += [_row(ph, key, settings.seed, theta, sim, settings) for ph in POLISH_PHASES]
+        if settings.dem_polish:  # every round at most (dem_slopes.POLISH_ROUNDS)
+            phases = POLISH_PHASES * POLISH_ROUNDS
+        elif settings.dem_errors and not settings.bulk_calibrated(t.moisture):
+            phases = POLISH_PHASES[:2]
+        else:
+            phases = ()
+        rows += [_row(ph, key, settings.seed, theta, sim, settings) for ph in phases]
     return rows
 
 
