@@ -83,6 +83,7 @@ class RunCache:
     def __init__(self, root: str | os.PathLike | None):
         self.root = Path(root) if root is not None else None
         self._mem: dict[str, SimResult] = {}
+        self._index: dict[str, tuple[dict, dict]] | None = None  # key -> (params, identity)
 
     def path(self, key: str) -> Path:
         return self.root / f"{key}.json"
@@ -107,6 +108,52 @@ class RunCache:
         self._mem[key] = res
         return res
 
+    def find(
+        self, key: str, params: SimParams, identity: dict
+    ) -> tuple[SimParams, SimResult] | None:
+        """The cached ``(params, result)`` for a run: the entry of *key*, else
+        the entry of the same run whose drive, CED and bulk density differ from
+        *params* only in the last of their 6 significant digits (:func:`near`),
+        with the parameters that entry was run at.
+
+        The search solves its drive from earlier runs, and the last digit of
+        that solve can differ from one machine or BLAS to another
+        (3.89802 N m here, 3.89803 there). The DEM cannot tell the two
+        apart (its bed-to-bed scatter is thousands of times larger), so such
+        an entry is the same run; without this, a run cache made on one
+        machine would not resume a calibration on another.
+        """
+        res = self.get(key)
+        if res is not None:
+            return params, res
+        if self.root is None or not self.root.exists():
+            return None
+        want = params.as_dict()
+        identity = _plain(identity)
+        for other, (p, ident) in self._entries().items():
+            if other != key and ident == identity and near(p, want):
+                res = self.get(other)
+                if res is not None:
+                    log.info(
+                        "run cache: entry %s stands for run %s (%s)",
+                        other[:12],
+                        key[:12],
+                        _difference(p, want),
+                    )
+                    return SimParams(**p), res
+        return None
+
+    def _entries(self) -> dict[str, tuple[dict, dict]]:
+        if self._index is None:
+            self._index = {}
+            for path in sorted(self.root.glob("*.json")):
+                try:
+                    d = json.loads(path.read_text())
+                    self._index[d["key"]] = (d["params"], d["identity"])
+                except (ValueError, KeyError, TypeError):
+                    continue  # get() warns when such an entry is asked for
+        return self._index
+
     def put(self, key: str, params: SimParams, identity: dict, result: SimResult) -> None:
         """Store *result* under *key* (atomically, when on disk).
 
@@ -128,6 +175,8 @@ class RunCache:
         }
         self.root.mkdir(parents=True, exist_ok=True)
         write_text_atomic(self.path(key), json.dumps(_clean(entry), indent=1, default=str))
+        if self._index is not None:
+            self._index[key] = (_plain(entry["params"]), _plain(identity))
 
     def __contains__(self, key: str) -> bool:
         return self.get(key) is not None
@@ -136,6 +185,45 @@ class RunCache:
         if self.root is None or not self.root.exists():
             return len(self._mem)
         return sum(1 for _ in self.root.glob("*.json"))
+
+
+#: Parameters solved by the search, written with 6 significant digits
+#: (:func:`make_params`): a cache entry may differ from a run in their last one.
+SOLVED = ("ced", "period", "t_stall", "bulk_density")
+
+
+def near(a: dict, b: dict, sig: int = 6) -> bool:
+    """Whether two runs' parameters (``SimParams.as_dict()``) are the same run:
+    equal but for the fields of :data:`SOLVED`, each of which may differ by at
+    most 2 units of its 6th significant digit (3.89802 and 3.89803 are the
+    same run; 3.89802 and 3.89806 are not)."""
+    if a.keys() != b.keys():
+        return False
+    for k, x in a.items():
+        y = b[k]
+        if k not in SOLVED:
+            if x != y:
+                return False
+            continue
+        x, y = float(x), float(y)
+        if x == y:
+            continue
+        scale = max(abs(x), abs(y))
+        unit = 10.0 ** (math.floor(math.log10(scale)) - (sig - 1))
+        if abs(x - y) > 2.0 * unit * (1 + 1e-9):
+            return False
+    return True
+
+
+def _plain(obj):
+    """*obj* as it reads back from a cache entry's JSON (tuples become lists)."""
+    return json.loads(json.dumps(_clean(obj), default=str))
+
+
+def _difference(cached: dict, wanted: dict) -> str:
+    return ", ".join(
+        f"{k} {cached[k]} for {wanted[k]}" for k in SOLVED if cached.get(k) != wanted.get(k)
+    )
 
 
 def _round(x: float, sig: int = 6) -> float:
@@ -201,6 +289,20 @@ class Runner:
     def key(self, params: SimParams) -> str:
         return run_key(params, self.identity)
 
+    def cached(self, key: str, params: SimParams, stage: str, tags) -> Record | None:
+        """The record of a run found in the cache (:meth:`RunCache.find`), or None.
+
+        The record is filed under the run's own *key*, with the parameters the
+        entry was run at: where those differ in a last digit, what the search
+        fits is what was run, and a calibration resumed on another machine
+        takes the path it took where the cache was made."""
+        found = self.cache.find(key, params, self.identity)
+        if found is None:
+            return None
+        rec = Record(key, found[0], found[1], True, stage, set(tags))
+        self.records[key] = rec
+        return rec
+
     def _call(self, params: SimParams) -> SimResult:
         return _safe_call(self.sim, params)
 
@@ -212,8 +314,10 @@ class Runner:
         run, or one of them is already done (this call or the cache)."""
         if self.budget_left() > 0:
             return True
-        keys = [self.key(p) for p in params_list]
-        return any(k in self.records or k in self.cache for k in keys)
+        return any(
+            self.key(p) in self.records or self.cache.find(self.key(p), p, self.identity)
+            for p in params_list
+        )
 
     def run(self, requests: list[tuple[SimParams, set, str]], desc="simulations") -> list[Record]:
         """Run (or fetch from the cache) every request; return their records.
@@ -233,10 +337,7 @@ class Runner:
                 continue
             rec = self.records.get(key)
             if rec is None:
-                res = self.cache.get(key)
-                if res is not None:
-                    rec = Record(key, params, res, True, stage, set(tags))
-                    self.records[key] = rec
+                rec = self.cached(key, params, stage, tags)
             if rec is not None:
                 rec.tags |= tags
                 seen[key] = rec
@@ -303,7 +404,8 @@ class Runner:
         if key in self.records:
             self.records[key].tags |= rec.tags
             return [self.records[key]]
-        res = self.cache.get(key)
+        found = self.cache.find(key, params, self.identity)
+        params, res = found if found else (params, None)
         new = Record(
             key,
             params,

@@ -115,10 +115,7 @@ def walk(runner, chain: list[Request]) -> tuple[list, list[Job]]:
         key = runner.key(q)
         rec = runner.records.get(key)
         if rec is None:
-            res = runner.cache.get(key)
-            if res is not None:
-                rec = Record(key, q, res, True, stage, set(tags))
-                runner.records[key] = rec
+            rec = runner.cached(key, q, stage, tags)
         if rec is None:
             if start and start != chain[0][0].start and not _has_state(runner.sim, start):
                 log.info("end state %s is gone: running the chain from its start again", start)
