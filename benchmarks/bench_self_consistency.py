@@ -104,6 +104,7 @@ def run(args) -> dict:
         sand_contact=sand,
         error_draws=args.error_draws,
         dem_errors=args.dem_errors,
+        dem_polish=args.dem_polish,
     )
     ds = calibrate(
         targets, sim, masses=masses, cache=work / "runs", workers=args.workers, settings=settings
@@ -132,6 +133,7 @@ def run(args) -> dict:
         "rms_difference": ds.attrs["rms_difference"],
         "dem_noise_rpm": ds.attrs["dem_noise_rpm"],
         "chi2_reduced": ds.attrs["chi2_reduced"],
+        "dem_polish": json.loads(ds.attrs.get("dem_polish", "{}")),
         "workdir": str(work),
     }
 
@@ -162,6 +164,12 @@ def report(out: dict) -> str:
         f"model - campaign RMS {out['rms_difference']:.1f} rpm, "
         f"DEM noise {out['dem_noise_rpm']:.1f} rpm"
     )
+    for m, v in out.get("dem_polish", {}).items():
+        lines.append(
+            f"DEM polish {m} %: CED {v['from']:.0f} -> {v['to']:.0f} J/m^3, chi-square of its "
+            f"runs {v['chi2_before']:.1f} -> {v['chi2_after']:.1f}, "
+            f"{'kept' if v['kept'] else 'not kept'} ({v.get('rounds', 1)} round(s))"
+        )
     return "\n".join(lines)
 
 
@@ -227,6 +235,12 @@ def main(argv=None) -> int:
         "calibrate --dem-errors (36 runs more)",
     )
     ap.add_argument(
+        "--dem-polish",
+        action="store_true",
+        help="as sandcal calibrate --dem-polish: each moist CED moved to where the DEM's own "
+        "runs fit the campaign best (needs --verify-rounds 1 or more)",
+    )
+    ap.add_argument(
         "--sand-contact",
         type=Path,
         default=None,
@@ -245,6 +259,8 @@ def main(argv=None) -> int:
         ap.error(
             "--dem-errors needs --fixed-bulk (as sandcal calibrate's needs a fixed bulk density)"
         )
+    if args.dem_polish and args.verify_rounds < 1:
+        ap.error("--dem-polish needs --verify-rounds 1 or more (as sandcal calibrate's)")
     out = run(args)
     print(report(out))
     if args.out:

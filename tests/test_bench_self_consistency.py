@@ -77,3 +77,38 @@ def test_report_names_every_parameter_the_worst_z_and_the_ced_errors(bench):
 def test_json_has_no_nan(bench):
     out = bench._finite({"worst_abs_z": float("nan"), "parameters": [{"se": float("nan")}]})
     assert out == {"worst_abs_z": None, "parameters": [{"se": None}]}
+
+
+def test_report_prints_the_dem_polish_of_each_moisture(bench):
+    out = {
+        "parameters": [],
+        "worst_abs_z": float("nan"),
+        "ced_relative_error": {},
+        "ced_relative_se": {},
+        "campaign_runs": 27,
+        "calibration_runs": 60,
+        "calibration_runs_used": 70,
+        "campaign_wall_s": 1.0,
+        "calibration_wall_s": 2.0,
+        "preset": "smoke",
+        "workers": 1,
+        "rms_difference": 9.0,
+        "dem_noise_rpm": 5.0,
+        "dem_polish": {
+            "2": {"from": 9000.0, "to": 13500.0, "chi2_before": 30.0, "chi2_after": 12.5,
+                  "kept": True, "rounds": 2},
+            "4": {"from": 21000.0, "to": 26000.0, "chi2_before": 8.0, "chi2_after": 9.1,
+                  "kept": False},
+        },
+    }  # fmt: skip
+    text = bench.report(out)
+    assert "DEM polish 2 %: CED 9000 -> 13500 J/m^3, chi-square of its runs 30.0 -> 12.5, " \
+        "kept (2 round(s))" in text  # fmt: skip
+    assert "DEM polish 4 %: CED 21000 -> 26000 J/m^3" in text and "not kept (1 round(s))" in text
+
+
+def test_dem_polish_without_a_verification_round_is_refused(bench, capsys):
+    with pytest.raises(SystemExit) as exc:
+        bench.main(["--dem-polish", "--verify-rounds", "0", "--preset", "smoke"])
+    assert exc.value.code == 2
+    assert "--dem-polish needs --verify-rounds 1 or more" in capsys.readouterr().err
