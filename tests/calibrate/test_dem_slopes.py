@@ -16,9 +16,11 @@ from sandcal.calibrate.dem_slopes import (
     POLISH_ROUNDS,
     POLISH_STAGE,
     STAGE,
+    _at_edge,
     ced_error,
     derivative_weights,
     interpolate,
+    nodes,
     polish,
     profile_minimum,
     slope,
@@ -356,3 +358,29 @@ def test_a_move_to_its_spans_edge_gets_a_further_round():
     assert two["chi2_after"] < one["chi2_after"] < two["chi2_before"]
     assert two["centre"] == pytest.approx(one["to"])  # the slopes' runs: the last stencil's
     assert st.theta.ced[2.0] == two["to"]
+
+
+def test_a_move_inside_a_forward_stencils_span_gets_no_further_round():
+    # at CED 0 the stencil is forward, 0 / h / 2h: a move past h is inside its
+    # span, and one round is enough (the stand-in's 4 % CED lies between h and 2h)
+    st, replace = _verified_standin()
+    truth = st.theta.ced[4.0]
+    assert CED_STEP_MIN < truth < 2 * CED_STEP_MIN
+    st.theta = replace(st.theta, ced={**st.theta.ced, 4.0: 0.0})
+    st.verified_at = {m: replace(t, ced={**t.ced, 4.0: 0.0}) for m, t in st.verified_at.items()}
+    got = polish(st, rounds=2)[4.0]
+    assert got["kept"] and got["rounds"] == 1
+    assert CED_STEP_MIN < got["to"] < 2 * CED_STEP_MIN - 10.0
+    assert abs(got["to"] - truth) < 0.25 * truth
+
+
+def test_the_polish_span_is_the_stencils():
+    assert nodes(24000.0, 12000.0) == [12000.0, 24000.0, 36000.0]
+    assert nodes(3000.0, 5000.0) == [3000.0, 8000.0, 13000.0]  # forward near 0
+    assert [x for x, _ in stencil(3000.0, 5000.0, at=6000.0)] == nodes(3000.0, 5000.0)
+    edge = {"centre": 0.0, "step": 5000.0}
+    assert not _at_edge({**edge, "to": 7400.0}) and _at_edge({**edge, "to": 9995.0})
+    central = {"centre": 14000.0, "step": 7000.0}
+    assert _at_edge({**central, "to": 21000.0}) and _at_edge({**central, "to": 7005.0})
+    assert not _at_edge({**central, "to": 19080.0})
+    assert not _at_edge({"centre": 5000.0, "step": 5000.0, "to": 0.0})  # the CED's own bound

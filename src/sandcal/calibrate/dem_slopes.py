@@ -61,15 +61,22 @@ POLISH_MIN_MOVE = 0.1  # a polish smaller than this fraction of the CED step is 
 POLISH_ROUNDS = 2  # at most; a further round only where the last move reached its span's edge
 
 
+def nodes(x0: float, h: float, lo: float = 0.0) -> list[float]:
+    """The three CEDs of the stencil about *x0* (:func:`stencil`): central
+    ``x0 - h, x0, x0 + h`` where ``x0 - h >= lo``, else forward ``x0, x0 + h,
+    x0 + 2 h``. The polish's span is the first to the last."""
+    return [x0 - h, x0, x0 + h] if x0 - h >= lo else [x0, x0 + h, x0 + 2 * h]
+
+
 def stencil(x0: float, h: float, lo: float = 0.0, at: float | None = None):
     """``(x, weight)`` of the derivative at *x0* from values at *x*: central
     (``x0 -+ h``) where ``x0 - h >= lo``, else forward three-point. With *at*
     (a polished answer, :func:`polish`), the derivative at *at* of the
     parabola through the three CEDs ``x0 - h, x0, x0 + h`` (or the forward
     ones), which needs no run beyond those the polish made."""
-    nodes = [x0 - h, x0, x0 + h] if x0 - h >= lo else [x0, x0 + h, x0 + 2 * h]
+    xs = nodes(x0, h, lo)
     if at is not None and at != x0:
-        return list(zip(nodes, derivative_weights(nodes, at), strict=True))
+        return list(zip(xs, derivative_weights(xs, at), strict=True))
     if x0 - h >= lo:
         return [(x0 - h, -0.5 / h), (x0 + h, 0.5 / h)]
     return [(x0, -1.5 / h), (x0 + h, 2.0 / h), (x0 + 2 * h, -0.5 / h)]
@@ -208,15 +215,19 @@ def polish(st, profiles: dict | None = None, rounds: int = POLISH_ROUNDS) -> dic
                            "rounds": prev["rounds"] + 1}  # fmt: skip
             else:
                 done[m] = {**prev, "centre": v["centre"], "rounds": prev["rounds"] + 1}
-        only = {
-            m
-            for m, v in moves.items()
-            if v["kept"] and abs(v["to"] - v["centre"]) >= v["step"] - 10.0
-        }
+        only = {m for m, v in moves.items() if v["kept"] and _at_edge(v)}
         if not only:
             break
     st.dem_polish = done
     return done
+
+
+def _at_edge(move: dict) -> bool:
+    """Whether a polish *move* ended within 10 J/m^3 of its stencil's span
+    (:func:`nodes`: ``centre -+ step``, or ``centre .. centre + 2 step`` for a
+    forward stencil at a small CED)."""
+    lo, _, hi = nodes(move["centre"], move["step"])
+    return move["to"] >= hi - 10.0 or (lo > 0.0 and move["to"] <= lo + 10.0)
 
 
 def polish_round(st, profiles: dict | None = None, only=None) -> dict:
