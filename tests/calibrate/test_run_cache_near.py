@@ -6,7 +6,7 @@ import json
 
 import pytest
 
-from sandcal.calibrate.runner import RunCache, Runner, make_params, near, run_key
+from sandcal.calibrate.runner import CED_SAME, RunCache, Runner, make_params, near, run_key
 from sandcal.seam import SimResult
 
 
@@ -49,7 +49,9 @@ def _d(**kw):
         ({"period": 0.190415}, True),
         ({"period": 0.190419}, False),
         ({"ced": 25649.2}, True),
-        ({"ced": 25650.0}, False),  # 10 units of its 6th digit
+        ({"ced": 25650.0}, True),  # 10 units of its 6th digit, but 1 J/m^3
+        ({"ced": 25658.0}, True),
+        ({"ced": 25659.1}, False),  # 10.1 J/m^3 (CED_SAME)
         ({"bulk_density": 1025.01}, True),
         ({"bulk_density": 1025.1}, False),
         ({"mass": 10.00001}, False),  # not a solved parameter: exact only
@@ -68,7 +70,7 @@ def test_near_at_a_decade_and_at_zero():
     assert near(_d(t_stall=1.00002), _d(t_stall=1.0))
     assert not near(_d(t_stall=1.00003), _d(t_stall=1.0))
     assert near(_d(ced=0.0), _d(ced=0.0))
-    assert not near(_d(ced=0.0), _d(ced=0.001))  # no cohesion is not a little
+    assert near(_d(ced=0.0), _d(ced=0.001))  # a CED the DEM cannot feel
     with_start = {**_d(), "start": "end-of-stage-1"}
     assert not near(_d(), with_start)  # a warm start is another run
     sand = make_params(10.0, 0.0, 0.2, 3.0, sand=(("wall_friction", 0.2),)).as_dict()
@@ -131,3 +133,26 @@ def test_a_torn_entry_is_skipped_not_fatal(tmp_path):
     off = make_params(10.0, 0.0, 0.200001, 3.0)
     (rec,) = Runner(here, RunCache(tmp_path)).run([(off, set(), "t")])
     assert here.calls == [] and rec.params == made
+
+
+def test_runs_a_few_j_per_m3_of_ced_apart_are_the_same_run():
+    # the search's solves put a CED the data do not fix at a few J/m^3, with
+    # other digits on another machine (measured: 1.34972 here, 3.18372 there)
+    assert CED_SAME == 10.0
+    assert near(_d(ced=1.34972), _d(ced=3.18372))
+    assert near(_d(ced=3.18372), _d(ced=12.5))  # 9.3 J/m^3
+    assert not near(_d(ced=1.0), _d(ced=11.5))
+    assert near(_d(ced=0.0), _d(ced=4.26933))  # measured: 4.27 there, 0 here
+    assert not near(_d(ced=0.0), _d(ced=10.0))
+    assert not near(_d(ced=1.34972, t_stall=3.9), _d(ced=3.18372))  # the drive still counts
+
+
+def test_the_closest_of_several_entries_stands_for_a_run(tmp_path):
+    sim = Counting()
+    runner = Runner(sim, RunCache(tmp_path))
+    made = [make_params(7.5, c, 0.265038, 1.80698, bulk_density=965.0) for c in (9.0, 3.18372)]
+    runner.run([(p, set(), "elsewhere") for p in made])
+    here = Counting()
+    wanted = make_params(7.5, 1.34972, 0.265038, 1.80698, bulk_density=965.0)
+    (rec,) = Runner(here, RunCache(tmp_path)).run([(wanted, set(), "t")])
+    assert here.calls == [] and rec.params.ced == 3.18372

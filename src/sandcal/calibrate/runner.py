@@ -113,8 +113,9 @@ class RunCache:
     ) -> tuple[SimParams, SimResult] | None:
         """The cached ``(params, result)`` for a run: the entry of *key*, else
         the entry of the same run whose drive, CED and bulk density differ from
-        *params* only in the last of their 6 significant digits (:func:`near`),
-        with the parameters that entry was run at.
+        *params* only in the last of their 6 significant digits, or whose CED
+        differs by a few J/m^3 (:func:`near`; the closest such entry), with
+        the parameters that entry was run at.
 
         The search solves its drive from earlier runs, and the last digit of
         that solve can differ from one machine or BLAS to another
@@ -130,17 +131,22 @@ class RunCache:
             return None
         want = params.as_dict()
         identity = _plain(identity)
+        found = []
         for other, (p, ident) in self._entries().items():
-            if other != key and ident == identity and near(p, want):
-                res = self.get(other)
-                if res is not None:
-                    log.info(
-                        "run cache: entry %s stands for run %s (%s)",
-                        other[:12],
-                        key[:12],
-                        _difference(p, want),
-                    )
-                    return SimParams(**p), res
+            if other != key and ident == identity:
+                d = _distance(p, want)
+                if d is not None:
+                    found.append((d, other, p))
+        for _, other, p in sorted(found, key=lambda f: f[0]):  # the closest first
+            res = self.get(other)
+            if res is not None:
+                log.info(
+                    "run cache: entry %s stands for run %s (%s)",
+                    other[:12],
+                    key[:12],
+                    _difference(p, want),
+                )
+                return SimParams(**p), res
         return None
 
     def _entries(self) -> dict[str, tuple[dict, dict]]:
@@ -191,28 +197,50 @@ class RunCache:
 #: (:func:`make_params`): a cache entry may differ from a run in their last one.
 SOLVED = ("ced", "period", "t_stall", "bulk_density")
 
+#: Two cohesive runs whose CEDs differ by less than this are the same run
+#: [J/m^3]: the search's solves put a CED the data do not fix at a few J/m^3,
+#: with digits that differ between machines (1.35 here, 3.18 there), where
+#: the DEM's rpm moves by about 0.0005 rpm per J/m^3 (``benchmarks/
+#: ced_sensitivity.md``: 3-6 rpm for 0 -> 12,000), thousands of times less
+#: than its bed-to-bed scatter; 0 and 4.3 J/m^3 are the same run too (the
+#: search's first verification round at ``make demo``'s answer, measured:
+#: 4.27 there, 0 here).
+CED_SAME = 10.0
+
 
 def near(a: dict, b: dict, sig: int = 6) -> bool:
     """Whether two runs' parameters (``SimParams.as_dict()``) are the same run:
     equal but for the fields of :data:`SOLVED`, each of which may differ by at
     most 2 units of its 6th significant digit (3.89802 and 3.89803 are the
-    same run; 3.89802 and 3.89806 are not)."""
+    same run; 3.89802 and 3.89806 are not), and two CEDs also by less than
+    :data:`CED_SAME`."""
+    return _distance(a, b, sig) is not None
+
+
+def _distance(a: dict, b: dict, sig: int = 6) -> float | None:
+    """How far apart two runs that are the same run (:func:`near`) are: the sum
+    of their solved parameters' relative differences; None where they are
+    not the same run."""
     if a.keys() != b.keys():
-        return False
+        return None
+    total = 0.0
     for k, x in a.items():
         y = b[k]
         if k not in SOLVED:
             if x != y:
-                return False
+                return None
             continue
         x, y = float(x), float(y)
         if x == y:
             continue
         scale = max(abs(x), abs(y))
         unit = 10.0 ** (math.floor(math.log10(scale)) - (sig - 1))
-        if abs(x - y) > 2.0 * unit * (1 + 1e-9):
-            return False
-    return True
+        digit = abs(x - y) <= 2.0 * unit * (1 + 1e-9)
+        cohesion = k == "ced" and abs(x - y) < CED_SAME
+        if not (digit or cohesion):
+            return None
+        total += abs(x - y) / scale
+    return total
 
 
 def _plain(obj):
