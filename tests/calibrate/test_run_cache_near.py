@@ -156,3 +156,22 @@ def test_the_closest_of_several_entries_stands_for_a_run(tmp_path):
     wanted = make_params(7.5, 1.34972, 0.265038, 1.80698, bulk_density=965.0)
     (rec,) = Runner(here, RunCache(tmp_path)).run([(wanted, set(), "t")])
     assert here.calls == [] and rec.params.ced == 3.18372
+
+
+def test_one_entry_never_stands_for_two_runs(tmp_path):
+    made = make_params(7.5, 4.0, 0.265038, 1.80698, bulk_density=965.0)
+    _seed_cache(tmp_path, made, Counting())
+    here = Counting()
+    runner = Runner(here, RunCache(tmp_path))
+    a = make_params(7.5, 3.0, 0.265038, 1.80698, bulk_density=965.0)
+    b = make_params(7.5, 5.0, 0.265038, 1.80698, bulk_density=965.0)
+    (ra,) = runner.run([(a, set(), "t")])
+    assert here.calls == [] and ra.params == made  # the entry stands for the first
+    assert runner.stand_ins == {run_key(made, here.identity()): ra.key}
+    (rb,) = runner.run([(b, set(), "t")])
+    assert here.calls == [b] and rb.params == b and not rb.cached  # the second is run
+    # ... and a new runner (a resumed calibration) gets the same two records
+    again = Counting()
+    r2 = Runner(again, RunCache(tmp_path))
+    got = r2.run([(a, set(), "t"), (b, set(), "t")])
+    assert again.calls == [] and [r.params.ced for r in got] == [4.0, 5.0]

@@ -109,9 +109,9 @@ class RunCache:
         return res
 
     def find(
-        self, key: str, params: SimParams, identity: dict
-    ) -> tuple[SimParams, SimResult] | None:
-        """The cached ``(params, result)`` for a run: the entry of *key*, else
+        self, key: str, params: SimParams, identity: dict, exclude=()
+    ) -> tuple[str, SimParams, SimResult] | None:
+        """The cached ``(entry key, params, result)`` for a run: the entry of *key*, else
         the entry of the same run whose drive, CED and bulk density differ from
         *params* only in the last of their 6 significant digits, or whose CED
         differs by a few J/m^3 (:func:`near`; the closest such entry), with
@@ -122,18 +122,19 @@ class RunCache:
         (3.89802 N m here, 3.89803 there). The DEM cannot tell the two
         apart (its bed-to-bed scatter is thousands of times larger), so such
         an entry is the same run; without this, a run cache made on one
-        machine would not resume a calibration on another.
+        machine would not resume a calibration on another. An entry in
+        *exclude* (one that already stands for another run) is not taken.
         """
         res = self.get(key)
         if res is not None:
-            return params, res
+            return key, params, res
         if self.root is None or not self.root.exists():
             return None
         want = params.as_dict()
         identity = _plain(identity)
         found = []
         for other, (p, ident) in self._entries().items():
-            if other != key and ident == identity:
+            if other != key and other not in exclude and ident == identity:
                 d = _distance(p, want)
                 if d is not None:
                     found.append((d, other, p))
@@ -146,7 +147,7 @@ class RunCache:
                     key[:12],
                     _difference(p, want),
                 )
-                return SimParams(**p), res
+                return other, SimParams(**p), res
         return None
 
     def _entries(self) -> dict[str, tuple[dict, dict]]:
@@ -310,6 +311,7 @@ class Runner:
         self.client = client
         self.max_runs = max_runs
         self.records: dict[str, Record] = {}
+        self.stand_ins: dict[str, str] = {}  # cache entry -> the run it stands for
         self.interrupted: list[Record] = []  # stopped from outside: neither cached nor retried
         self.n_new = 0
         self.wall_s = 0.0
@@ -324,12 +326,24 @@ class Runner:
         entry was run at: where those differ in a last digit, what the search
         fits is what was run, and a calibration resumed on another machine
         takes the path it took where the cache was made."""
-        found = self.cache.find(key, params, self.identity)
+        found = self.cache.find(key, params, self.identity, self._taken(key))
         if found is None:
             return None
-        rec = Record(key, found[0], found[1], True, stage, set(tags))
+        entry, params, res = found
+        rec = Record(key, params, res, True, stage, set(tags))
         self.records[key] = rec
+        self.stand_ins[entry] = key
         return rec
+
+    def _taken(self, key: str) -> set:
+        """Cache entries that are already a record of this runner other than
+        run *key*'s, as themselves or standing for another run: one entry is
+        one run, so it never stands for two (a search that asks for CEDs 3
+        and 5 J/m^3 at the same drive gets two runs, as it would without the
+        cache)."""
+        return {k for k in self.records if k != key} | {
+            e for e, k in self.stand_ins.items() if k != key
+        }
 
     def _call(self, params: SimParams) -> SimResult:
         return _safe_call(self.sim, params)
@@ -343,7 +357,8 @@ class Runner:
         if self.budget_left() > 0:
             return True
         return any(
-            self.key(p) in self.records or self.cache.find(self.key(p), p, self.identity)
+            self.key(p) in self.records
+            or self.cache.find(self.key(p), p, self.identity, self._taken(self.key(p)))
             for p in params_list
         )
 
@@ -432,8 +447,10 @@ class Runner:
         if key in self.records:
             self.records[key].tags |= rec.tags
             return [self.records[key]]
-        found = self.cache.find(key, params, self.identity)
-        params, res = found if found else (params, None)
+        found = self.cache.find(key, params, self.identity, self._taken(key))
+        if found:
+            self.stand_ins[found[0]] = key
+        params, res = found[1:] if found else (params, None)
         new = Record(
             key,
             params,
