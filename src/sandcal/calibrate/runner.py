@@ -111,8 +111,8 @@ class RunCache:
     def find(
         self, key: str, params: SimParams, identity: dict, exclude=()
     ) -> tuple[str, SimParams, SimResult] | None:
-        """The cached ``(entry key, params, result)`` for a run: the entry of *key*, else
-        the entry of the same run whose drive, CED and bulk density differ from
+        """The cached ``(entry key, params, result)`` for a run: the entry of
+        *key*, else the entry of the same run whose drive, CED and bulk density differ from
         *params* only in the last of their 6 significant digits, or whose CED
         differs by a few J/m^3 (:func:`near`; the closest such entry), with
         the parameters that entry was run at.
@@ -198,7 +198,7 @@ class RunCache:
 #: (:func:`make_params`): a cache entry may differ from a run in their last one.
 SOLVED = ("ced", "period", "t_stall", "bulk_density")
 
-#: Two cohesive runs whose CEDs differ by less than this are the same run
+#: Two runs whose CEDs differ by less than this are the same run
 #: [J/m^3]: the search's solves put a CED the data do not fix at a few J/m^3,
 #: with digits that differ between machines (1.35 here, 3.18 there), where
 #: the DEM's rpm moves by about 0.0005 rpm per J/m^3 (``benchmarks/
