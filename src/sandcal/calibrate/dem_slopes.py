@@ -77,9 +77,9 @@ def stencil(x0: float, h: float, lo: float = 0.0, at: float | None = None):
     xs = nodes(x0, h, lo)
     if at is not None and at != x0:
         return list(zip(xs, derivative_weights(xs, at), strict=True))
-    if x0 - h >= lo:
-        return [(x0 - h, -0.5 / h), (x0 + h, 0.5 / h)]
-    return [(x0, -1.5 / h), (x0 + h, 2.0 / h), (x0 + 2 * h, -0.5 / h)]
+    if xs[0] < x0:  # central
+        return [(xs[0], -0.5 / h), (xs[2], 0.5 / h)]
+    return list(zip(xs, (-1.5 / h, 2.0 / h, -0.5 / h), strict=True))
 
 
 def derivative_weights(xs, x: float) -> list[float]:

@@ -141,12 +141,6 @@ class RunCache:
         for _, other, p in sorted(found, key=lambda f: f[0]):  # the closest first
             res = self.get(other)
             if res is not None:
-                log.info(
-                    "run cache: entry %s stands for run %s (%s)",
-                    other[:12],
-                    key[:12],
-                    _difference(p, want),
-                )
                 return other, SimParams(**p), res
         return None
 
@@ -329,8 +323,11 @@ class Runner:
         found = self.cache.find(key, params, self.identity, self._taken(key))
         if found is None:
             return None
-        entry, params, res = found
-        rec = Record(key, params, res, True, stage, set(tags))
+        entry, got, res = found
+        if entry != key:
+            log.info("run cache: entry %s stands for run %s (%s)", entry[:12], key[:12],
+                     _difference(got.as_dict(), params.as_dict()))  # fmt: skip
+        rec = Record(key, got, res, True, stage, set(tags))
         self.records[key] = rec
         self.stand_ins[entry] = key
         return rec
@@ -447,23 +444,21 @@ class Runner:
         if key in self.records:
             self.records[key].tags |= rec.tags
             return [self.records[key]]
-        found = self.cache.find(key, params, self.identity, self._taken(key))
-        if found:
-            self.stand_ins[found[0]] = key
-        params, res = found[1:] if found else (params, None)
-        new = Record(
-            key,
-            params,
-            res if res else SimResult("pending"),
-            res is not None,
-            rec.stage,
-            set(rec.tags),
-            retry_of=rec.key,
-        )
-        if res is None:
-            todo.append(new)
+        new = self.cached(key, params, rec.stage, rec.tags)
+        if new is None:
+            todo.append(
+                Record(
+                    key,
+                    params,
+                    SimResult("pending"),
+                    False,
+                    rec.stage,
+                    set(rec.tags),
+                    retry_of=rec.key,
+                )  # fmt: skip
+            )
             return []
-        self.records[key] = new
+        new.retry_of = rec.key
         return [new]
 
     def _finish(self, rec: Record, res: SimResult, bar) -> Record | None:
