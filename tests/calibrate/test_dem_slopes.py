@@ -384,3 +384,79 @@ def test_the_polish_span_is_the_stencils():
     assert _at_edge({**central, "to": 21000.0}) and _at_edge({**central, "to": 7005.0})
     assert not _at_edge({**central, "to": 19080.0})
     assert not _at_edge({"centre": 5000.0, "step": 5000.0, "to": 0.0})  # the CED's own bound
+
+
+def _moved_off(st, replace, m, factor):
+    wrong = factor * st.theta.ced[m]
+    st.theta = replace(st.theta, ced={**st.theta.ced, m: wrong})
+    st.verified_at = {k: replace(t, ced={**t.ced, m: wrong}) for k, t in st.verified_at.items()}
+    return wrong
+
+
+def test_a_polished_point_in_contact_gets_its_further_beds():
+    from sandcal.calibrate.dem_slopes import BEDS_STAGE
+
+    st, replace = _verified_standin(verify_seeds=2)
+    _moved_off(st, replace, 2.0, 1.4)
+    got = polish(st)[2.0]
+    assert got["kept"]
+    lo, hi = st.settings.seed_band
+    n_contact = 0
+    for key in sorted(k for k in st.active if k[0] == 2.0 and k[1] > 0):
+        runs, drift = st.seed_runs(key)
+        free, rpm = st.problem.base[key[2]], runs[0].result.rpm
+        assert drift == 0.0 and runs[0].params.ced == got["to"]
+        if lo * free <= rpm <= hi * free:  # in contact by the polished run's own rpm
+            n_contact += 1
+            assert len(runs) == 2, key
+            bed = runs[1]
+            assert bed.stage == BEDS_STAGE and bed.replicate_of == runs[0].key
+            assert bed.params == replace(runs[0].params, seed=runs[0].params.seed + 1)
+            assert bed.result.rpm != rpm  # another bed: the stand-in's noise differs
+            # the point's weight in the fit is the DEM noise of the mean of 2 beds
+            t = next(t for t in st.problem.targets if (t.moisture, t.mass, t.point) == key)
+            assert st.weights()[2][key] == pytest.approx(math.hypot(t.se, st.sigma / math.sqrt(2)))
+        else:
+            assert len(runs) == 1, key
+    assert n_contact > 0
+    n = len(st.runner.records)  # the beds are cached runs: asked again, none is new
+    from sandcal.calibrate.dem_slopes import polish_beds
+
+    assert polish_beds(st, {2.0: got}) == n_contact and len(st.runner.records) == n
+
+
+def test_no_further_beds_with_one_seed_or_a_move_not_kept():
+    from sandcal.calibrate.dem_slopes import polish_beds
+
+    st, replace = _verified_standin()  # verify_seeds 1
+    _moved_off(st, replace, 2.0, 1.4)
+    n0 = len(st.runner.records)
+    moves = polish(st)
+    assert moves[2.0]["kept"]
+    assert not any(r.stage == "dem polish beds" for r in st.runner.records.values())
+    assert polish_beds(st, moves) == 0
+    st2, _ = _verified_standin(verify_seeds=2)
+    assert polish_beds(st2, {2.0: {**moves[2.0], "kept": False}}) == 0
+    assert len(st.runner.records) > n0
+
+
+def test_dry_run_counts_the_polish_beds(tmp_path):
+    from sandcal.calibrate.dryrun import plan
+    from sandcal.calibrate.runner import RunCache
+    from sandcal.calibrate.targets import select_targets
+
+    targets, cache = make_targets(StandIn(), seed=0), RunCache(tmp_path / "runs")
+    one = Settings(dem_polish=True, verify_seeds=1)
+    two = Settings(**{**one.__dict__, "verify_seeds": 2})
+    rows1 = plan(targets, StandIn(), cache=cache, settings=one)
+    rows2 = plan(targets, StandIn(), cache=cache, settings=two)
+    problem = select_targets(targets, None, None, None, min_se=one.min_target_se)
+    lo, hi = two.seed_band
+    moist = [t for t in problem.targets if t.mass > 0 and t.moisture > 0]
+    in_band = [
+        t for t in moist if lo * problem.base[t.point] <= t.rpm <= hi * problem.base[t.point]
+    ]
+    beds = [r for r in rows2 if r["phase"] == "dem polish bed 2"]
+    assert 0 < len(beds) == len(in_band) < len(moist)
+    assert all(r["params"].seed == two.seed + 1 for r in beds)
+    assert not any(r["phase"].startswith("dem polish bed") for r in rows1)

@@ -59,6 +59,7 @@ STAGE = "dem slopes"
 POLISH_STAGE = "dem polish"
 POLISH_MIN_MOVE = 0.1  # a polish smaller than this fraction of the CED step is not run
 POLISH_ROUNDS = 2  # at most; a further round only where the last move reached its span's edge
+BEDS_STAGE = "dem polish beds"  # the further beds of the polished points in contact
 
 
 def nodes(x0: float, h: float, lo: float = 0.0) -> list[float]:
@@ -219,7 +220,45 @@ def polish(st, profiles: dict | None = None, rounds: int = POLISH_ROUNDS) -> dic
         if not only:
             break
     st.dem_polish = done
+    polish_beds(st, done)
     return done
+
+
+def polish_beds(st, moves: dict) -> int:
+    """The further bed seeds (``Settings.verify_seeds``) of the polished
+    points in contact, so that after a polish the table pools as many beds at
+    a moist point as the verification did (``State.seed_runs``) and its error
+    is the DEM noise of their mean. A point is in contact where its polished
+    run turned at ``Settings.seed_band`` of the no-sand rpm at its pressure
+    (the regime whose bed-to-bed scatter is largest,
+    ``benchmarks/noise_floor.md``): the DEM's own rpm decides, not the
+    surrogate, whose CED the polish has left. Only at the moistures whose
+    move was kept; each bed names the run it replicates. Returns the number
+    of beds asked for."""
+    sets = st.settings
+    if sets.verify_seeds <= 1:
+        return 0
+    lo, hi = sets.seed_band
+    reqs = []
+    for m in sorted(m for m, v in moves.items() if v.get("kept")):
+        th = st.verified_at.get(m, st.theta)
+        inputs = (sets.seed, *sets.run_inputs(m))
+        for key in sorted(k for k in st.active if k[0] == m and k[1] > 0):
+            p, free = th.params(*key, *inputs), st.problem.base.get(key[2], math.nan)
+            rec = st.record_at(p)
+            if rec is None or not rec.ok or not (lo * free <= rec.result.rpm <= hi * free):
+                continue
+            reqs += [((replace(p, seed=p.seed + i), {key}, BEDS_STAGE), p)
+                     for i in range(1, sets.verify_seeds)]  # fmt: skip
+    if not reqs:
+        return 0
+    log.info("DEM polish: %d further beds of the polished points in contact", len(reqs))
+    st.run([r for r, _ in reqs], desc="DEM polish beds")
+    for (p, _, _), of in reqs:
+        rec, first = st.record_at(p), st.record_at(of)
+        if rec is not None and first is not None:
+            rec.replicate_of = first.key
+    return len(reqs)
 
 
 def _at_edge(move: dict) -> bool:

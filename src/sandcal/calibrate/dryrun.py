@@ -244,15 +244,21 @@ def _slope_rows(problem, theta, sim, settings: Settings) -> list[dict]:
     """Estimated rows of the DEM slopes (``Settings.dem_errors``): two runs
     per moist point with sand whose bulk density is not calibrated; with
     ``Settings.dem_polish``, two per moist point with sand and one more at
-    the polished CED, for each of the polish's rounds at most
-    (:mod:`.dem_slopes`)."""
+    the polished CED, for each of the polish's rounds at most, and the
+    further beds of the points in contact (the verification's rule,
+    :func:`.dem_slopes.polish_beds`) (:mod:`.dem_slopes`)."""
     rows = []
+    lo, hi = settings.seed_band
     for t in problem.targets:
         if t.mass <= 0 or t.moisture <= 0:
             continue
         key = (t.moisture, t.mass, t.point)
         if settings.dem_polish:  # every round at most (dem_slopes.POLISH_ROUNDS)
             phases = POLISH_PHASES * POLISH_ROUNDS
+            free = problem.base.get(t.point, 0.0)
+            if lo * free <= t.rpm <= hi * free:
+                rows += [_row(f"dem polish bed {b + 1}", key, settings.seed + b, theta, sim,
+                              settings) for b in range(1, settings.verify_seeds)]  # fmt: skip
         elif settings.dem_errors and not settings.bulk_calibrated(t.moisture):
             phases = POLISH_PHASES[:2]
         else:

@@ -160,8 +160,9 @@ def add_arguments(p):
         type=int,
         default=2,
         metavar="N",
-        help="in the verification rounds, run each point the model has in contact with the sand "
-        "on N bed seeds and take their mean (one bed's rpm scatters by up to 8 rpm there "
+        help="in the verification rounds (and after --dem-polish, at the polished points), run "
+        "each point the model has in contact with the sand on N bed seeds and take their "
+        "mean (one bed's rpm scatters by up to 8 rpm there "
         "with the fast preset; default 2; 1: one bed per point)",
     )
     p.add_argument(
