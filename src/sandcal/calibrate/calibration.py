@@ -190,10 +190,7 @@ def verify(st: State, runner: Runner) -> None:
         theta_v = st.theta
         seeds = _seed_requests(st, reqs)
         st.run(reqs + [r for r, _ in seeds], desc="verify at the final parameters")
-        for (params, _, _), of in seeds:
-            rec, first = st.record_at(params), st.record_at(of)
-            if rec is not None and first is not None:
-                rec.replicate_of = first.key
+        st.link_replicates(seeds)
         st.refresh()
         moved = _moved(st, theta_v)
         rounds.append((theta_v, moved, st.S, st.sigma))
@@ -534,12 +531,8 @@ def _seed_requests(st: State, reqs) -> list:
     replicates."""
     out = []
     for params, tags, _ in reqs:
-        key = next(iter(tags))
-        if st.settings.verify_seeds > 1 and st.in_contact(key, params):
-            for i in range(1, st.settings.verify_seeds):
-                out.append(
-                    ((replace(params, seed=params.seed + i), set(tags), "verify seeds"), params)
-                )
+        if st.settings.verify_seeds > 1 and st.in_contact(next(iter(tags)), params):
+            out += st.bed_requests(params, tags, "verify seeds")
     return out
 
 

@@ -238,7 +238,6 @@ def polish_beds(st, moves: dict) -> int:
     sets = st.settings
     if sets.verify_seeds <= 1:
         return 0
-    lo, hi = sets.seed_band
     reqs = []
     for m in sorted(m for m, v in moves.items() if v.get("kept")):
         th = st.verified_at.get(m, st.theta)
@@ -246,18 +245,14 @@ def polish_beds(st, moves: dict) -> int:
         for key in sorted(k for k in st.active if k[0] == m and k[1] > 0):
             p, free = th.params(*key, *inputs), st.problem.base.get(key[2], math.nan)
             rec = st.record_at(p)
-            if rec is None or not rec.ok or not (lo * free <= rec.result.rpm <= hi * free):
+            if rec is None or not rec.ok or not sets.in_seed_band(rec.result.rpm, free):
                 continue
-            reqs += [((replace(p, seed=p.seed + i), {key}, BEDS_STAGE), p)
-                     for i in range(1, sets.verify_seeds)]  # fmt: skip
+            reqs += st.bed_requests(p, {key}, BEDS_STAGE)
     if not reqs:
         return 0
     log.info("DEM polish: %d further beds of the polished points in contact", len(reqs))
     st.run([r for r, _ in reqs], desc="DEM polish beds")
-    for (p, _, _), of in reqs:
-        rec, first = st.record_at(p), st.record_at(of)
-        if rec is not None and first is not None:
-            rec.replicate_of = first.key
+    st.link_replicates(reqs)
     return len(reqs)
 
 

@@ -226,13 +226,12 @@ def _row(phase, key, seed, theta, sim, settings: Settings) -> dict:
 def _verification_rows(problem, theta, sim, settings: Settings) -> list[dict]:
     """Estimated rows of the verification rounds (see :func:`plan`)."""
     rows = []
-    lo, hi = settings.seed_band
     for rnd in range(1, settings.verify_rounds + 1):
         for t in problem.targets:
             if t.mass <= 0:
                 continue
             free = problem.base.get(t.point, 0.0)
-            beds = settings.verify_seeds if lo * free <= t.rpm <= hi * free else 1
+            beds = settings.verify_seeds if settings.in_seed_band(t.rpm, free) else 1
             key = (t.moisture, t.mass, t.point)
             for b in range(beds):
                 phase = f"verify {rnd}" if b == 0 else f"verify {rnd} bed {b + 1}"
@@ -248,15 +247,13 @@ def _slope_rows(problem, theta, sim, settings: Settings) -> list[dict]:
     further beds of the points in contact (the verification's rule,
     :func:`.dem_slopes.polish_beds`) (:mod:`.dem_slopes`)."""
     rows = []
-    lo, hi = settings.seed_band
     for t in problem.targets:
         if t.mass <= 0 or t.moisture <= 0:
             continue
         key = (t.moisture, t.mass, t.point)
         if settings.dem_polish:  # every round at most (dem_slopes.POLISH_ROUNDS)
             phases = POLISH_PHASES * POLISH_ROUNDS
-            free = problem.base.get(t.point, 0.0)
-            if lo * free <= t.rpm <= hi * free:
+            if settings.in_seed_band(t.rpm, problem.base.get(t.point, 0.0)):
                 rows += [_row(f"dem polish bed {b + 1}", key, settings.seed + b, theta, sim,
                               settings) for b in range(1, settings.verify_seeds)]  # fmt: skip
         elif settings.dem_errors and not settings.bulk_calibrated(t.moisture):

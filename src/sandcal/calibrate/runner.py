@@ -436,27 +436,22 @@ class Runner:
 
         return run_chains(self, chains, desc)
 
+    def _retry(self, rec: Record) -> Record:
+        """The pending retry of the failed run *rec* at half its time step."""
+        params = replace(rec.params, dt_scale=rec.params.dt_scale * 0.5)
+        return Record(self.key(params), params, SimResult("pending"), False, rec.stage,
+                      set(rec.tags), retry_of=rec.key)  # fmt: skip
+
     def _cached_retry(self, rec: Record, todo: list) -> list[Record]:
         if rec.params.dt_scale <= 0.5 or rec.retry_of:
             return []
-        params = replace(rec.params, dt_scale=rec.params.dt_scale * 0.5)
-        key = self.key(params)
-        if key in self.records:
-            self.records[key].tags |= rec.tags
-            return [self.records[key]]
-        new = self.cached(key, params, rec.stage, rec.tags)
+        retry = self._retry(rec)
+        if retry.key in self.records:
+            self.records[retry.key].tags |= rec.tags
+            return [self.records[retry.key]]
+        new = self.cached(retry.key, retry.params, rec.stage, rec.tags)
         if new is None:
-            todo.append(
-                Record(
-                    key,
-                    params,
-                    SimResult("pending"),
-                    False,
-                    rec.stage,
-                    set(rec.tags),
-                    retry_of=rec.key,
-                )  # fmt: skip
-            )
+            todo.append(retry)
             return []
         new.retry_of = rec.key
         return [new]
@@ -475,16 +470,7 @@ class Runner:
         if not rec.ok:
             log.warning("run failed (%s): %s", res.reason or res.status, rec.params)
             if rec.params.dt_scale > 0.5 and not rec.retry_of:
-                params = replace(rec.params, dt_scale=rec.params.dt_scale * 0.5)
-                retry = Record(
-                    self.key(params),
-                    params,
-                    SimResult("pending"),
-                    False,
-                    rec.stage,
-                    set(rec.tags),
-                    retry_of=rec.key,
-                )
+                retry = self._retry(rec)
                 bar.total += 1
                 bar.refresh()
                 return retry

@@ -445,8 +445,7 @@ class State:
         free = self.problem.base.get(key[2], math.nan)
         if key[1] <= 0 or not (free > 0) or self.S is None:
             return False
-        lo, hi = self.settings.seed_band
-        return lo * free <= self.predict(key, params) <= hi * free
+        return self.settings.in_seed_band(self.predict(key, params), free)
 
     def failed_at(self, key, params):
         """Whether the run at *params* failed and so did its retry at half the
@@ -501,6 +500,21 @@ class State:
             self.runner.run_chains(chains, desc=f"{desc} (staged)")
         if singles:
             self.runner.run(singles, desc=desc)
+
+    def bed_requests(self, params: SimParams, tags, stage: str) -> list:
+        """The further bed seeds (``Settings.verify_seeds``) of the run at
+        *params*: ``[((params on seed + i, tags, stage), params), ...]``."""
+        n = self.settings.verify_seeds
+        return [((replace(params, seed=params.seed + i), set(tags), stage), params)
+                for i in range(1, n)]  # fmt: skip
+
+    def link_replicates(self, beds) -> None:
+        """Mark each bed run of *beds* (:meth:`bed_requests`) as a replicate of
+        its first run (``Record.replicate_of``), where both were made."""
+        for (params, _, _), of in beds:
+            rec, first = self.record_at(params), self.record_at(of)
+            if rec is not None and first is not None:
+                rec.replicate_of = first.key
 
     def record_at(self, params: SimParams):
         """The run at *params* (from rest, or a stage of a staged run), or None."""

@@ -267,6 +267,12 @@ class Settings:
     dem_polish: bool = False
     surrogate: str = "global"
 
+    def in_seed_band(self, rpm: float, free: float) -> bool:
+        """Whether *rpm* lies in the contact regime ``seed_band``: between those
+        fractions of *free*, the no-sand rpm at its pressure."""
+        lo, hi = self.seed_band
+        return lo * free <= rpm <= hi * free
+
     def bulk_calibrated(self, moisture: float) -> bool:
         """Whether the bulk density at *moisture* is calibrated: a prior centre,
         and ``calibrate_bulk`` (moist sand) or ``calibrate_dry_bulk`` (dry)."""
