@@ -242,7 +242,7 @@ def _calibration_inputs(
     from .calibrate.settings import BED_SCATTER_RPM, run_se_target
     from .errors import InputError
     from .fit import calibration_targets
-    from .io.labdata import bulk_density_for, read_sand_contact
+    from .io.labdata import bulk_density_for, bulk_mass_exponent_for, read_sand_contact
     from .io.trendlines import open_trendlines
 
     kind = sim if isinstance(sim, str) else None
@@ -276,6 +276,7 @@ def _calibration_inputs(
         bulk_density=bulk_density_for(
             bulk_density, moistures if moistures is not None else targets["moisture"].values
         ),
+        bulk_mass_exponent=bulk_mass_exponent_for(bulk_density),
         calibrate_bulk=bool(calibrate_bulk),
         calibrate_dry_bulk=bool(calibrate_dry_bulk),
         staged=bool(staged),

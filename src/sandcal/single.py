@@ -115,6 +115,20 @@ def _calibrated_bulk(cal, moisture: float) -> float | None:
     return float(row["bulk_density"])
 
 
+def _calibrated_mass_exponent(cal, moisture: float) -> float:
+    """The bed's mass law that the calibration *cal* ran with at *moisture* (0: none)."""
+    if "bulk_density_mass_exponent" not in cal or moisture not in cal["moisture"].values:
+        return 0.0
+    return float(cal["bulk_density_mass_exponent"].sel(moisture=moisture))
+
+
+def _mass_exponent(path, moisture: float) -> float:
+    """The bed's mass law at *moisture* from the bulk-density table (0: none given)."""
+    from .io.labdata import bulk_mass_exponent_for
+
+    return bulk_mass_exponent_for(path).get(float(moisture), 0.0)
+
+
 def _bulk_density(path, moisture: float) -> tuple[float, str]:
     from .io.labdata import bulk_density_table
 
@@ -213,8 +227,17 @@ def conditions(
     rho = _calibrated_bulk(opened(), moisture) if bulk_density is None and have_cal else None
     if rho is not None:
         sources["bulk_density"] = f"calibrated ({Path(calibration)})"
+        kappa = _calibrated_mass_exponent(opened(), moisture)
     else:
         rho, sources["bulk_density"] = _bulk_density(bulk_density, moisture)
+        kappa = _mass_exponent(bulk_density, moisture)
+    if kappa and mass > 0 and rho > 0:
+        from .calibrate.settings import BULK_REFERENCE_MASS, bed_density
+
+        rho = bed_density(rho, mass, kappa)
+        sources["bulk_density"] += (
+            f", x ({mass:g} kg / {BULK_REFERENCE_MASS:g} kg)^{kappa:g} (the bed's mass law)"
+        )
     sand = ()
     if have_cal and mass > 0:
         from .calibrate.settings import calibration_sand

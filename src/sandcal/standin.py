@@ -19,6 +19,7 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
+from .calibrate.settings import bed_density
 from .seam import SimParams, SimResult
 
 RAD_PER_RPM = 2.0 * math.pi / 60.0
@@ -185,13 +186,17 @@ class Truth:
     ``period`` [s] and ``t_stall`` [N m] map pressure points [kPa] to the true
     drive; ``ced`` [J/m^3] maps moisture [percent] to the true CED;
     ``bulk_density`` [kg/m^3] maps moisture to the true bulk density of the
-    bed (empty, or a moisture missing: the simulator's default).
+    bed (empty, or a moisture missing: the simulator's default);
+    ``bulk_mass_exponent`` [1] maps moisture to the bed's mass law (a bed of
+    mass m stands at ``bulk_density (m / 10 kg)^exponent``,
+    ``calibrate.settings.bed_density``; missing: one density at every mass).
     """
 
     period: dict
     t_stall: dict
     ced: dict
     bulk_density: dict = field(default_factory=dict)
+    bulk_mass_exponent: dict = field(default_factory=dict)
 
 
 DEFAULT_TRUTH = Truth(
@@ -277,12 +282,11 @@ def _true_rpm(sim, truth: Truth, masses: dict, moist, all_masses, points) -> np.
             if m not in masses.get(x, ()):
                 continue
             for k, p in enumerate(points):
+                rho = bed_density(
+                    truth.bulk_density.get(x, 0.0), m, truth.bulk_mass_exponent.get(x, 0.0)
+                )
                 prm = SimParams(
-                    m,
-                    truth.ced[x],
-                    truth.period[p],
-                    truth.t_stall[p],
-                    bulk_density=truth.bulk_density.get(x, 0.0),
+                    m, truth.ced[x], truth.period[p], truth.t_stall[p], bulk_density=rho
                 )
                 true[i, j, k] = sim.steady_rpm(prm)
     return true

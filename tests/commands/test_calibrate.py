@@ -238,6 +238,38 @@ def test_precision_sets_the_runs_error_target(fake_fit, tmp_path, capsys):
     assert "--precision sets the DEM runs; it needs --simulator dem" in capsys.readouterr().err
 
 
+def settings_spy(monkeypatch) -> list:
+    """The list that receives the Settings of every calibration the CLI prepares."""
+    import sandcal.pipeline
+
+    seen = []
+    inner = sandcal.pipeline._calibration_inputs
+
+    def spy(*args, **kw):
+        out = inner(*args, **kw)
+        seen.append(out[3])
+        return out
+
+    monkeypatch.setattr(sandcal.pipeline, "_calibration_inputs", spy)
+    return seen
+
+
+def test_the_bed_mass_law_reaches_the_settings_from_the_table(fake_fit, monkeypatch, tmp_path):
+    """``--bulk-density FILE`` with the column ``mass_exponent``: the calibration
+    gets the bed's mass law (``Settings.bulk_mass_exponent``)."""
+    table = tmp_path / "bulk.csv"
+    table.write_text(
+        "moisture_percent,bulk_density_kg_m3,mass_exponent\n0,1550,\n2,1108,0.31\n4,1290,\n"
+    )
+    seen = settings_spy(monkeypatch)
+    argv = ["calibrate", "--processed", str(fake_fit), "--simulator", "standin", "--dry-run"]
+    assert main([*argv, "--bulk-density", str(table)]) == 0
+    (settings,) = seen
+    assert settings.bulk_mass_exponent == {2.0: 0.31}
+    assert settings.bed_density(2.0, 7.5, 1108.0) == pytest.approx(1108.0 * 0.75**0.31)
+    assert settings.bulk_density == {0.0: 1550.0, 2.0: 1108.0, 4.0: 1290.0}
+
+
 @pytest.mark.parametrize(
     "flag, dry, moist",
     [
@@ -251,17 +283,7 @@ def test_the_bulk_density_flags_reach_the_settings(fake_fit, monkeypatch, capsys
     """Every bulk density is calibrated by default (the dry one in stages 1+2);
     ``--fixed-dry-bulk-density`` fixes the dry one, ``--fixed-bulk-density``
     all of them, at the table's values."""
-    import sandcal.pipeline
-
-    seen = []
-    inner = sandcal.pipeline._calibration_inputs
-
-    def spy(*args, **kw):
-        out = inner(*args, **kw)
-        seen.append(out[3])
-        return out
-
-    monkeypatch.setattr(sandcal.pipeline, "_calibration_inputs", spy)
+    seen = settings_spy(monkeypatch)
     argv = ["calibrate", "--processed", str(fake_fit), "--simulator", "standin", "--dry-run"]
     assert main(argv + flag) == 0
     (settings,) = seen

@@ -208,7 +208,7 @@ def _row(phase, key, seed, theta, sim, settings: Settings) -> dict:
         theta.period[point],
         theta.t_stall[point],
         seed,
-        bulk_density=settings.bulk_for(moisture),
+        bulk_density=settings.bed_density(moisture, mass, settings.bulk_for(moisture)),
         sand=settings.sand_for(moisture),
     )
     return {

@@ -149,6 +149,7 @@ def _bulk(theta, se, settings, moist) -> dict:
         "bulk_density_se": np.array([se.get(("bulk", m), 0.0) for m in moist]),
         "bulk_density_prior": prior,
         "bulk_density_calibrated": cal.astype(int),
+        "bulk_density_mass_exponent": np.array([settings.mass_exponent(m) for m in moist]),
     }
 
 

@@ -17,7 +17,7 @@ import numpy as np
 
 from ..seam import SimParams
 from .runner import Record, Runner, make_params
-from .settings import BED_SCATTER_DOF, Settings, omega, soft_l1
+from .settings import BED_SCATTER_DOF, Settings, bed_density, omega, soft_l1
 from .staged import chain_requests
 from .surrogate import BULK_STEP, SURROGATES, Surrogate
 from .targets import Problem
@@ -55,12 +55,18 @@ class Theta:
     ced: dict
     bulk: dict = field(default_factory=dict)  # calibrated bulk density per moisture [kg/m^3]
 
-    def params(self, tgt_moisture, mass, point, seed, bulk_density=0.0, sand=()):
+    def params(self, tgt_moisture, mass, point, seed, bulk_density=0.0, sand=(), kappa=0.0):
         """The run at a target, with the calibrated bulk density where there is
         one (rounded to BULK_STEP), else *bulk_density* (the input), and the
-        moisture's sand contact settings *sand* (``Settings.sand_for``)."""
+        moisture's sand contact settings *sand* (``Settings.sand_for``). With a
+        bed mass law (*kappa* != 0, ``Settings.mass_exponent``) the bed's own
+        density is ``bed_density(bulk, mass, kappa)``, rounded to BULK_STEP."""
         if tgt_moisture in self.bulk:
-            bulk_density = BULK_STEP * round(self.bulk[tgt_moisture] / BULK_STEP)
+            bulk_density = self.bulk[tgt_moisture]
+            if not kappa:
+                bulk_density = BULK_STEP * round(bulk_density / BULK_STEP)
+        if kappa:
+            bulk_density = BULK_STEP * round(bed_density(bulk_density, mass, kappa) / BULK_STEP)
         return make_params(
             mass,
             self.ced.get(tgt_moisture, 0.0),
@@ -139,13 +145,24 @@ def solve_dry(S, y, ybase, sig, settings, pts, dry, b0, theta0=None, local=False
         c = S.c(p)
         keys = [k for k in dry if k[2] == p]
         lo = max(c * omega(ybase[p]) * 1.02, 1e-6)
-        tmax = max(S.torque0(0.0, k[1], 0.0, b0) for k in keys) if keys else settings.t_stall_guess
+        tmax = (
+            max(S.torque0(0.0, k[1], 0.0, settings.bed_density(0.0, k[1], b0)) for k in keys)
+            if keys
+            else settings.t_stall_guess
+        )
         hi = max(lo * 10, 20.0 * tmax, 4 * settings.t_stall_guess)
 
         def obj(x, p=p, c=c, keys=keys):
             t = math.exp(x)
             per = period_for(ybase[p], t, c)
-            return sum(((S.rpm(0.0, k[1], 0.0, per, t, p, b0) - y[k]) / sig[k]) ** 2 for k in keys)
+            return sum(
+                (
+                    (S.rpm(0.0, k[1], 0.0, per, t, p, settings.bed_density(0.0, k[1], b0)) - y[k])
+                    / sig[k]
+                )
+                ** 2
+                for k in keys
+            )
 
         if local and theta0 is not None:
             x0 = math.log(theta0.t_stall[p])
@@ -198,7 +215,19 @@ def wet_objective(S, y, sig, settings, mo, keys, period, t_stall):
     def f(e, b):
         tot = sum(
             soft_l1(
-                (S.rpm(mo, k[1], e, period[k[2]], t_stall[k[2]], k[2], b) - y[k]) / sig[k],
+                (
+                    S.rpm(
+                        mo,
+                        k[1],
+                        e,
+                        period[k[2]],
+                        t_stall[k[2]],
+                        k[2],
+                        settings.bed_density(mo, k[1], b),
+                    )
+                    - y[k]
+                )
+                / sig[k],
                 settings.robust_scale,
             )
             for k in keys

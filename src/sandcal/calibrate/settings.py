@@ -21,6 +21,9 @@ RAD_PER_RPM = 2.0 * math.pi / 60.0
 #: same bed seed. ``r3mm`` is not measured (five fills and runs of 32,000
 #: spheres): its calibrations fall back to the runs' errors and seed replicates.
 BED_SCATTER_RPM = {"fast": 8.2, "smoke": 8.4}
+#: The mass at which a bulk density holds under a bed mass law
+#: (``Settings.bulk_mass_exponent``) [kg]: the middle of the study's masses.
+BULK_REFERENCE_MASS = 10.0
 #: Degrees of freedom of a BED_SCATTER_RPM value: the 5 seeds of the point where
 #: the scatter was largest (``Settings.pool_noise`` weighs it by them).
 BED_SCATTER_DOF = 4
@@ -124,6 +127,15 @@ class Settings:
         bulks, so the same mass stands higher); it sets each run's bed height.
         Empty: the simulator's default. The CLI reads ``labdata/bulk_density.csv``.
         With ``calibrate_bulk`` these are the centres of the prior.
+    bulk_mass_exponent : dict
+        The bed's mass law per moisture content [1]: a bed of mass ``m`` stands
+        at the density ``rho (m / BULK_REFERENCE_MASS)^kappa``, ``rho`` the bulk
+        density of the moisture (input or calibrated), ``kappa`` this exponent.
+        0 or missing (the default): one density at every mass. A moist bed that
+        consolidates under its own weight has ``kappa > 0`` (it stands less
+        high per kilogram the more sand there is); ``kappa`` follows from two
+        bed heights measured in the drum, ``1 - ln(h2/h1) / ln(m2/m1)``. The
+        CLI reads the column ``mass_exponent`` of ``labdata/bulk_density.csv``.
     calibrate_bulk : bool
         Calibrate the bulk density of each moist moisture jointly with its CED
         (stage 3), with a Gaussian prior centred on ``bulk_density`` of relative
@@ -249,6 +261,7 @@ class Settings:
     bed_scatter_rpm: float = 0.0
     robust_scale: float = 2.0
     bulk_density: dict = field(default_factory=dict)
+    bulk_mass_exponent: dict = field(default_factory=dict)
     calibrate_bulk: bool = False
     calibrate_dry_bulk: bool = False
     bulk_prior_rel: float = 0.10
@@ -292,11 +305,20 @@ class Settings:
 
         return sand_overrides(self.sand_contact.get(float(moisture), {}))
 
-    def run_inputs(self, moisture: float) -> tuple[float, tuple]:
+    def run_inputs(self, moisture: float) -> tuple[float, tuple, float]:
         """The inputs of a run with sand at *moisture* besides the parameters:
-        ``(bulk_for(moisture), sand_for(moisture))``, the last two arguments
-        of ``Theta.params``."""
-        return self.bulk_for(moisture), self.sand_for(moisture)
+        ``(bulk_for(moisture), sand_for(moisture), mass_exponent(moisture))``,
+        the last three arguments of ``Theta.params``."""
+        return self.bulk_for(moisture), self.sand_for(moisture), self.mass_exponent(moisture)
+
+    def mass_exponent(self, moisture: float) -> float:
+        """The exponent of the bed's mass law at *moisture* (``bulk_mass_exponent``) [1]."""
+        return float(self.bulk_mass_exponent.get(float(moisture), 0.0))
+
+    def bed_density(self, moisture: float, mass: float, bulk: float) -> float:
+        """The density of a bed of *mass* [kg] at *moisture* whose bulk density
+        is *bulk* [kg/m^3]: :func:`bed_density` with ``mass_exponent(moisture)``."""
+        return bed_density(bulk, mass, self.mass_exponent(moisture))
 
     def bulk_for(self, moisture: float) -> float:
         """Bulk density at *moisture* [kg/m^3], 0 (the simulator's default) if not given."""
@@ -309,6 +331,15 @@ class Settings:
         if self.ced_trust <= 0 or not ceds:
             return self.ced_max
         return min(self.ced_max, self.ced_trust * max(max(ceds), self.ced_trust_floor))
+
+
+def bed_density(bulk: float, mass: float, kappa: float) -> float:
+    """The bed's mass law: ``bulk (mass / BULK_REFERENCE_MASS)^kappa`` [kg/m^3];
+    *bulk* itself where ``kappa`` is 0, the mass 0 or the bulk density 0 (the
+    simulator's default)."""
+    if kappa == 0 or mass <= 0 or bulk <= 0:
+        return float(bulk)
+    return float(bulk) * (float(mass) / BULK_REFERENCE_MASS) ** float(kappa)
 
 
 def soft_l1(z: float, c: float) -> float:

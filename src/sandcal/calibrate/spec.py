@@ -59,6 +59,12 @@ RESULT: dict[str, Var] = {
         "kg m-3", "input bulk density (labdata): the prior centre where it is calibrated", MO
     ),
     "bulk_density_calibrated": Var("1", "1 where bulk_density is calibrated", MO),
+    "bulk_density_mass_exponent": Var(
+        "1",
+        "the bed's mass law (input): a bed of mass m stands at the density "
+        "bulk_density (m / 10 kg)^bulk_density_mass_exponent; 0: one density at every mass",
+        MO,
+    ),
     "period_run": Var(
         "s",
         "drive period from run r's baseline (mean over the moistures' sessions of run r)",

@@ -29,10 +29,12 @@ def _bulk_text(s) -> str:
     b = float(s.bulk_density)
     if b <= 0:
         return "default (input)"
+    k = float(s.bulk_density_mass_exponent) if "bulk_density_mass_exponent" in s else 0.0
+    law = f" x (m/10 kg)^{k:g}" if k else ""
     if int(s.bulk_density_calibrated):
         prior = float(s.bulk_density_prior)
-        return f"{_pm(b, float(s.bulk_density_se), '.0f')} (prior {prior:.0f})"
-    return f"{b:.0f} (input)"
+        return f"{_pm(b, float(s.bulk_density_se), '.0f')}{law} (prior {prior:.0f})"
+    return f"{b:.0f}{law} (input)"
 
 
 #: The relative standard error a moist CED should reach (issue 9's goal):

@@ -206,7 +206,7 @@ def _model_rpm(st, theta, k) -> float:
         theta.period[k[2]],
         theta.t_stall[k[2]],
         k[2],
-        theta.bulk.get(k[0], st.settings.bulk_for(k[0])),
+        st.settings.bed_density(k[0], k[1], theta.bulk.get(k[0], st.settings.bulk_for(k[0]))),
     )
 
 

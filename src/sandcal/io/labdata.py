@@ -118,6 +118,68 @@ def bulk_density_table(path=None) -> tuple[dict[float, float], Path | None]:
     return read_bulk_density(path), path
 
 
+#: the optional column of :data:`BULK_DENSITY_FILE` with the bed's mass law
+MASS_EXPONENT_COLUMN = "mass_exponent"
+
+
+def read_bulk_mass_exponent(path) -> dict[float, float]:
+    """The bed's mass law per moisture content from the optional column
+    ``mass_exponent`` of ``labdata/bulk_density.csv``
+    (``Settings.bulk_mass_exponent``): a bed of mass m stands at the density
+    ``bulk_density_kg_m3 (m / 10 kg)^mass_exponent``.
+
+    Returns
+    -------
+    dict
+        moisture [percent] -> exponent [1], for the rows whose cell is not
+        blank; empty when the file has no such column.
+
+    Raises
+    ------
+    InputError
+        A value that is not a number, or not between -1 and 1 (at 1 or more
+        a heavier bed would not stand higher), naming the file, the line and
+        the value.
+    """
+    path = Path(path)
+    df = read_table(path)
+    if MASS_EXPONENT_COLUMN not in df.columns:
+        return {}
+    lines = _data_lines(path)
+    out: dict[float, float] = {}
+    for i, (mo, k) in enumerate(zip(df["moisture_percent"], df[MASS_EXPONENT_COLUMN], strict=True)):
+        line = lines[i] if i < len(lines) else None
+        if isinstance(k, float) and math.isnan(k):
+            continue  # a blank cell: one density at every mass
+        try:
+            k = float(k)
+        except (TypeError, ValueError):
+            raise InputError(
+                f"{MASS_EXPONENT_COLUMN} is not a number", file=path, line=line, value=k
+            ) from None
+        if not -1.0 < k < 1.0:
+            raise InputError(
+                f"{MASS_EXPONENT_COLUMN} must lie between -1 and 1 (at 1 a heavier bed "
+                "would not stand higher)",
+                file=path,
+                line=line,
+                value=k,
+            )
+        if k:
+            out[float(mo)] = k
+    return out
+
+
+def bulk_mass_exponent_for(path) -> dict[float, float]:
+    """:func:`read_bulk_mass_exponent` of *path*, or of the default
+    ``labdata/bulk_density.csv`` where *path* is None and it exists."""
+    if path is None:
+        path = Path("labdata") / BULK_DENSITY_FILE
+        if not path.is_file():
+            return {}
+    return read_bulk_mass_exponent(path)
+
+
 def bulk_density_for(path, moistures) -> dict[float, float]:
     """The bulk density per moisture of :func:`bulk_density_table` (*path*, or
     the default file where it exists); every one of *moistures* [percent] must
