@@ -45,8 +45,8 @@ from pathlib import Path
 import numpy as np
 import xarray as xr
 
-AREA = math.pi * 0.455**2 / 4  # the drum's floor [m^2]
-RAD_PER_RPM = 2 * math.pi / 60
+from sandcal.calibrate.settings import RAD_PER_RPM
+
 #: what a run must share with the calibration's simulator to be its model
 IDENTITY = ("simulator", "preset", "config_hash", "template_hash", "code_hash")
 

@@ -61,11 +61,10 @@ class Theta:
         moisture's sand contact settings *sand* (``Settings.sand_for``). With a
         bed mass law (*kappa* != 0, ``Settings.mass_exponent``) the bed's own
         density is ``bed_density(bulk, mass, kappa)``, rounded to BULK_STEP."""
-        if tgt_moisture in self.bulk:
+        calibrated = tgt_moisture in self.bulk
+        if calibrated:
             bulk_density = self.bulk[tgt_moisture]
-            if not kappa:
-                bulk_density = BULK_STEP * round(bulk_density / BULK_STEP)
-        if kappa:
+        if calibrated or kappa:  # an input without a law keeps its value (and its cache keys)
             bulk_density = BULK_STEP * round(bed_density(bulk_density, mass, kappa) / BULK_STEP)
         return make_params(
             mass,
@@ -144,24 +143,18 @@ def solve_dry(S, y, ybase, sig, settings, pts, dry, b0, theta0=None, local=False
     for p in pts:
         c = S.c(p)
         keys = [k for k in dry if k[2] == p]
+        rho = {k: settings.bed_density(0.0, k[1], b0) for k in keys}  # each bed's own density
         lo = max(c * omega(ybase[p]) * 1.02, 1e-6)
         tmax = (
-            max(S.torque0(0.0, k[1], 0.0, settings.bed_density(0.0, k[1], b0)) for k in keys)
-            if keys
-            else settings.t_stall_guess
+            max(S.torque0(0.0, k[1], 0.0, rho[k]) for k in keys) if keys else settings.t_stall_guess
         )
         hi = max(lo * 10, 20.0 * tmax, 4 * settings.t_stall_guess)
 
-        def obj(x, p=p, c=c, keys=keys):
+        def obj(x, p=p, c=c, keys=keys, rho=rho):
             t = math.exp(x)
             per = period_for(ybase[p], t, c)
             return sum(
-                (
-                    (S.rpm(0.0, k[1], 0.0, per, t, p, settings.bed_density(0.0, k[1], b0)) - y[k])
-                    / sig[k]
-                )
-                ** 2
-                for k in keys
+                ((S.rpm(0.0, k[1], 0.0, per, t, p, rho[k]) - y[k]) / sig[k]) ** 2 for k in keys
             )
 
         if local and theta0 is not None:

@@ -9,6 +9,8 @@ import math
 import numpy as np
 import xarray as xr
 
+from .settings import BULK_REFERENCE_MASS
+
 
 def _pm(v, e, fmt):
     return f"{v:{fmt}} ± {e:<{fmt}}"
@@ -30,7 +32,7 @@ def _bulk_text(s) -> str:
     if b <= 0:
         return "default (input)"
     k = float(s.bulk_density_mass_exponent) if "bulk_density_mass_exponent" in s else 0.0
-    law = f" x (m/10 kg)^{k:g}" if k else ""
+    law = f" x (m/{BULK_REFERENCE_MASS:g} kg)^{k:g}" if k else ""
     if int(s.bulk_density_calibrated):
         prior = float(s.bulk_density_prior)
         return f"{_pm(b, float(s.bulk_density_se), '.0f')}{law} (prior {prior:.0f})"

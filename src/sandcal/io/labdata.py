@@ -109,13 +109,23 @@ def bulk_density_table(path=None) -> tuple[dict[float, float], Path | None]:
     gets the simulator's default bulk density. A given path that is missing or
     bad raises InputError as :func:`read_bulk_density` does.
     """
+    path = _bulk_table_path(path)
     if path is None:
-        path = Path("labdata") / BULK_DENSITY_FILE
-        if not path.is_file():
-            log.warning("no %s: every bed gets the simulator's default bulk density", path)
-            return {}, None
-    path = Path(path)
+        log.warning(
+            "no %s: every bed gets the simulator's default bulk density",
+            Path("labdata") / BULK_DENSITY_FILE,
+        )
+        return {}, None
     return read_bulk_density(path), path
+
+
+def _bulk_table_path(path) -> Path | None:
+    """*path*, or ``labdata/bulk_density.csv`` when *path* is None and that
+    file exists; None when neither is given."""
+    if path is not None:
+        return Path(path)
+    default = Path("labdata") / BULK_DENSITY_FILE
+    return default if default.is_file() else None
 
 
 #: the optional column of :data:`BULK_DENSITY_FILE` with the bed's mass law
@@ -173,11 +183,8 @@ def read_bulk_mass_exponent(path) -> dict[float, float]:
 def bulk_mass_exponent_for(path) -> dict[float, float]:
     """:func:`read_bulk_mass_exponent` of *path*, or of the default
     ``labdata/bulk_density.csv`` where *path* is None and it exists."""
-    if path is None:
-        path = Path("labdata") / BULK_DENSITY_FILE
-        if not path.is_file():
-            return {}
-    return read_bulk_mass_exponent(path)
+    path = _bulk_table_path(path)
+    return read_bulk_mass_exponent(path) if path is not None else {}
 
 
 def bulk_density_for(path, moistures) -> dict[float, float]:
